@@ -42,10 +42,38 @@ fn index_three_pendulum_residual_vanishes_at_a_consistent_point() {
     assert!(res.iter().all(|r| r.abs() < 1e-9), "{res:?}");
 }
 
+/// A chain of `n` tanks, `x_i' = x_{i-1}^2 - x_i` with `y_i = 2 x_i` beside each: a banded
+/// pattern whose columns group into a few sweeps.
+fn tank_chain(n: usize) -> FlatModel {
+    let mut b = ModelBuilder::new("Chain");
+    let xs: Vec<Ex> = (0..n).map(|i| b.var(&format!("x{i}"))).collect();
+    for (i, x) in xs.iter().enumerate() {
+        b.start(x, 1.0 + i as f64, true);
+        let y = b.var(&format!("y{i}"));
+        b.eq(y, c(2.0) * x.clone());
+        let inflow = if i == 0 { c(1.0) } else { xs[i - 1].clone().pow(2.0) };
+        b.eq(x.der(), inflow - x.clone());
+    }
+    b.build()
+}
+
 #[test]
 fn jacobian_matches_finite_differences() {
-    let m = pendulum(false);
-    let mut p = compiled(&m, &[]).unwrap();
+    jacobian_matches_finite_differences_for(&pendulum(false));
+    jacobian_matches_finite_differences_for(&tank_chain(12));
+}
+
+#[test]
+fn sparse_columns_share_tangent_sweeps() {
+    // Column j of the chain reaches rows of tanks j and j + 1 only: three groups suffice
+    // (greedy distance-2 colouring of a bidiagonal pattern), against 24 sweeps column by column.
+    let p = compiled(&tank_chain(12), &[]).unwrap();
+    assert_eq!(p.len(), 24);
+    assert!(p.jacobian_sweeps() <= 3, "{} sweeps", p.jacobian_sweeps());
+}
+
+fn jacobian_matches_finite_differences_for(m: &FlatModel) {
+    let mut p = compiled(m, &[]).unwrap();
     let n = p.len();
     let z: Vec<f64> = (0..n).map(|i| 0.3 + 0.1 * i as f64).collect();
     let zp: Vec<f64> = (0..n).map(|i| -0.2 + 0.05 * i as f64).collect();

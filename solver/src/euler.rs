@@ -362,13 +362,12 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
         next_time_event(self.problem, self.t)
     }
 
-    /// Consistent `y`, `x'` for the current `x`; invalidates the matrix.
+    /// Consistent `y`, `x'` for the current `x`. The iteration matrix is
+    /// kept: the Newton iteration refreshes it when it no longer converges.
     fn reinitialize(&mut self) -> Result<(), StepError> {
-        self.cj_matrix = None;
         self.algebraic_rates = false;
         self.init.solve(
             self.problem,
-            &mut self.linear,
             self.t,
             &mut self.z,
             &mut self.zp,

@@ -15,8 +15,19 @@ const MIN_DAMPING: f64 = 1.0 / 1024.0;
 /// integrator's Newton tolerance so the first step starts consistent.
 const TOLERANCE: f64 = 1e-3;
 
-/// Workspace of the damped Newton iteration on the unknowns `u = [x'; y]`.
+/// Simplified-Newton iterations with a held matrix before a fresh one is made.
+const MAX_HELD_ITERATIONS: usize = 4;
+/// Largest contraction of the held-matrix corrections accepted per iteration.
+const MAX_HELD_RATE: f64 = 0.5;
+
+/// Workspace of the damped Newton iteration on the unknowns `u = [x'; y]`,
+/// and its own factored matrix: kept between calls, it serves the next
+/// re-initialization (a sample event every 10 ms changes a few inputs, not
+/// the matrix) and leaves the integrator's iteration matrix untouched.
 pub(crate) struct Initializer {
+    linear: LinearSystem,
+    /// Whether `linear` holds a factorization from an earlier solve.
+    held: bool,
     res: Vec<f64>,
     delta: Vec<f64>,
     u: Vec<f64>,
@@ -31,6 +42,8 @@ impl Initializer {
     pub(crate) fn new(n: usize) -> Self {
         let v = || vec![0.0; n];
         Self {
+            linear: LinearSystem::new(n),
+            held: false,
             res: v(),
             delta: v(),
             u: v(),
@@ -49,11 +62,14 @@ impl Initializer {
     /// [`Options`] (taken on the current `u`).
     /// On success `z` and `zp` are consistent; algebraic entries of `zp`
     /// are set to zero.
-    #[allow(clippy::too_many_arguments)]
+    ///
+    /// A matrix held from an earlier call is tried first, as simplified
+    /// Newton (corrections must shrink by [`MAX_HELD_RATE`] per iteration);
+    /// otherwise, or when that fails, the damped iteration above runs from
+    /// the original values.
     pub(crate) fn solve<P: DaeProblem + ?Sized>(
         &mut self,
         problem: &mut P,
-        linear: &mut LinearSystem,
         t: f64,
         z: &mut [f64],
         zp: &mut [f64],
@@ -68,8 +84,13 @@ impl Initializer {
             component: Some(component),
         };
         zp[ns..].fill(0.0);
+        if self.held && self.solve_with_held_matrix(problem, t, z, zp, options, stats) {
+            return Ok(());
+        }
+        self.held = false;
         let mut norm = residual_norm(problem, t, z, zp, &mut self.res, stats)
             .map_err(|i| fail(FailureKind::NonFiniteResidual, i))?;
+        let linear = &mut self.linear;
         for _ in 0..MAX_ITERATIONS {
             if norm == 0.0 {
                 return Ok(());
@@ -91,6 +112,7 @@ impl Initializer {
                     stats,
                 )
                 .map_err(|(kind, j)| fail(kind, j))?;
+            self.held = true;
             for (d, r) in self.delta.iter_mut().zip(&self.res) {
                 *d = -r;
             }
@@ -159,6 +181,46 @@ impl Initializer {
             FailureKind::InitializationFailure,
             argmax_abs(&self.res),
         ))
+    }
+
+    /// Simplified Newton with the held matrix. True with `z`, `zp`
+    /// consistent; false with them as they came.
+    fn solve_with_held_matrix<P: DaeProblem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        t: f64,
+        z: &mut [f64],
+        zp: &mut [f64],
+        options: &Options,
+        stats: &mut Stats,
+    ) -> bool {
+        let ns = problem.dims().n_states;
+        self.z_trial.copy_from_slice(z);
+        self.zp_trial.copy_from_slice(zp);
+        let mut previous = f64::INFINITY;
+        for _ in 0..MAX_HELD_ITERATIONS {
+            if residual_norm(problem, t, &self.z_trial, &self.zp_trial, &mut self.res, stats).is_err() {
+                return false;
+            }
+            for (d, r) in self.delta.iter_mut().zip(&self.res) {
+                *d = -r;
+            }
+            self.linear.solve(&mut self.delta);
+            gather(ns, &self.z_trial, &self.zp_trial, &mut self.u);
+            options.weights(&self.u, &mut self.w);
+            let natural = wrms(&self.delta, &self.w).0;
+            if !natural.is_finite() || natural > MAX_HELD_RATE * previous {
+                return false;
+            }
+            scatter(ns, &self.delta, 1.0, &mut self.z_trial, &mut self.zp_trial);
+            if natural <= TOLERANCE {
+                z.copy_from_slice(&self.z_trial);
+                zp.copy_from_slice(&self.zp_trial);
+                return true;
+            }
+            previous = natural;
+        }
+        false
     }
 }
 

@@ -178,7 +178,6 @@ pub fn consistent_initialization<P: DaeProblem + ?Sized>(
     let mut stats = Stats::default();
     init::Initializer::new(n).solve(
         problem,
-        &mut linalg::LinearSystem::new(n),
         t,
         z,
         zp,

@@ -31,6 +31,7 @@
 //! `x'` for the given `x`) is the solver's job.
 
 pub mod hybrid;
+mod jacobian;
 
 use crate::diagnostic::{did_you_mean, Diagnostic, Diagnostics, ErrorCode};
 use crate::flat::{BinaryOp, Causality, Expr, FlatModel, VarId, VarKind};
@@ -83,9 +84,7 @@ pub struct CompiledProblem {
     /// `[t, z, z', known, discrete state]`; `t`, `z`, `z'` rewritten on every call (no
     /// allocation), the discrete state only by the event handler.
     inputs: Vec<f64>,
-    /// Jacobian columns: the `z` slots, then the `z'` slots of the states.
-    jacobian_columns: Vec<Slot>,
-    jacobian_scratch: Vec<f64>,
+    jacobian: jacobian::ColoredJacobian,
     events: Events,
     /// The explicitly solved equations of the sorted blocks, in block order, each with the slot
     /// of its unknown: evaluated in turn they give consistent guesses for everything but the
@@ -756,7 +755,7 @@ impl CompiledProblem {
             inputs[known_start + k] = *x;
         }
         inputs.extend_from_slice(&layout.values);
-        let jacobian_columns: Vec<Slot> = (Z_START..zp_start).chain(zp_start..zp_start + n_states).map(|s| s as Slot).collect();
+        let jacobian = jacobian::ColoredJacobian::new(&residual_tape, n, n_states, Z_START, zp_start);
         let relation_text = relations.iter().map(|r| model.expr_to_string(&Expr::binary(r.op, r.lhs.clone(), r.rhs.clone()), &[])).collect();
         let scratch = EventScratch {
             relations: vec![0.0; relations.len()],
@@ -807,8 +806,7 @@ impl CompiledProblem {
             known: known.iter().map(|(v, x)| (model.var(*v).name.clone(), *x)).collect(),
             start,
             inputs,
-            jacobian_scratch: vec![0.0; n * jacobian_columns.len()],
-            jacobian_columns,
+            jacobian,
             events,
             sweep,
             error_test,
@@ -891,16 +889,8 @@ impl CompiledProblem {
         if jac.len() < n * n || !self.load_inputs(t, z, zp) {
             return false;
         }
-        let status = self.residual_tape.jacobian(&self.inputs, &self.jacobian_columns, &mut self.jacobian_scratch, &mut self.residual_ws);
-        if !status.is_ok() {
+        if !self.jacobian.iteration_matrix(&self.residual_tape, &self.inputs, cj, jac, &mut self.residual_ws).is_ok() {
             return false;
-        }
-        let d = &self.jacobian_scratch;
-        for j in 0..n {
-            for i in 0..n {
-                let dzp = if j < self.n_states { d[(n + j) * n + i] } else { 0.0 };
-                jac[j * n + i] = d[j * n + i] + cj * dzp;
-            }
         }
         for (i, row) in self.rows.iter().enumerate() {
             if let Row::StateChain { state, next } = *row {
@@ -909,6 +899,11 @@ impl CompiledProblem {
             }
         }
         true
+    }
+
+    /// Tangent sweeps of the residual per iteration matrix (columns with disjoint rows share one).
+    pub fn jacobian_sweeps(&self) -> usize {
+        self.jacobian.sweeps()
     }
 
     /// Names of the outputs: every flat variable, in model order.

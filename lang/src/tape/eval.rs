@@ -46,10 +46,7 @@ impl Tape {
             *seed = 1.0;
             let s = self.run::<true>(inputs, seeds, outputs, column, values, tangents);
             seeds[col as usize] = 0.0;
-            status.flags |= s.flags;
-            if status.assert.is_none() {
-                status.assert = s.assert;
-            }
+            status = status.combine(s);
         }
         status
     }

@@ -113,6 +113,11 @@ impl EvalStatus {
         self.flags & BAD_LENGTH != 0
     }
 
+    /// Both statuses: every flag of either, the first failed assertion of `self` else `other`.
+    pub fn combine(self, other: EvalStatus) -> EvalStatus {
+        EvalStatus { flags: self.flags | other.flags, assert: self.assert.or(other.assert) }
+    }
+
     fn set(&mut self, flag: u8) {
         self.flags |= flag;
     }
