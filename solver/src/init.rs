@@ -20,6 +20,10 @@ const MAX_HELD_ITERATIONS: usize = 4;
 /// Largest contraction of the held-matrix corrections accepted per iteration.
 const MAX_HELD_RATE: f64 = 0.5;
 
+/// First continuation step of the homotopy fallback, and the smallest.
+const FIRST_HOMOTOPY_STEP: f64 = 0.125;
+const MIN_HOMOTOPY_STEP: f64 = 1.0 / 4096.0;
+
 /// Workspace of the damped Newton iteration on the unknowns `u = [x'; y]`,
 /// and its own factored matrix: kept between calls, it serves the next
 /// re-initialization (a sample event every 10 ms changes a few inputs, not
@@ -36,6 +40,10 @@ pub(crate) struct Initializer {
     z_trial: Vec<f64>,
     zp_trial: Vec<f64>,
     trial_delta: Vec<f64>,
+    /// Homotopy: `G(u₀)`, and the last point on the path.
+    g0: Vec<f64>,
+    z_path: Vec<f64>,
+    zp_path: Vec<f64>,
 }
 
 impl Initializer {
@@ -52,21 +60,28 @@ impl Initializer {
             z_trial: v(),
             zp_trial: v(),
             trial_delta: v(),
+            g0: v(),
+            z_path: v(),
+            zp_path: v(),
         }
     }
 
-    /// Damped Newton on `G(u) = F(t, [x; y], [x'; 0])`, `u = [x'; y]`:
-    /// `u ← u + λ δ` with `M δ = −G(u)`, `M = [∂F/∂x' | ∂F/∂y]`, and `λ`
-    /// halved until `‖G‖₂` decreases (Armijo, factor `1 − 10⁻⁴ λ`).
-    /// Converged when a full update has `‖δ‖ ≤ 10⁻³` in the weighted norm of
-    /// [`Options`] (taken on the current `u`).
-    /// On success `z` and `zp` are consistent; algebraic entries of `zp`
-    /// are set to zero.
+    /// Consistent `y` and `x'` for the states in `z`: the roots of
+    /// `G(u) = F(t, [x; y], [x'; 0])`, `u = [x'; y]`, starting from the
+    /// values given. On success `z` and `zp` are consistent; algebraic
+    /// entries of `zp` are set to zero.
     ///
-    /// A matrix held from an earlier call is tried first, as simplified
-    /// Newton (corrections must shrink by [`MAX_HELD_RATE`] per iteration);
-    /// otherwise, or when that fails, the damped iteration above runs from
-    /// the original values.
+    /// Three tries, each from where the last left off only if it succeeded:
+    /// 1. simplified Newton with a matrix held from an earlier call
+    ///    (corrections must shrink by [`MAX_HELD_RATE`] per iteration);
+    /// 2. damped Newton ([`Initializer::damped_newton`]);
+    /// 3. the Newton homotopy `G(u) − (1 − λ) G(u₀) = 0` from `λ = 0`, where
+    ///    the start `u₀` solves it, to `λ = 1`, each point by damped Newton from
+    ///    the last, halving the step in `λ` on failure. It finds roots that
+    ///    damped Newton misses from a poor start, such as the algebraic jump
+    ///    of a restart after an event that switches a machine's mode.
+    ///
+    /// The error names the equation with the largest residual at the start.
     pub(crate) fn solve<P: DaeProblem + ?Sized>(
         &mut self,
         problem: &mut P,
@@ -88,8 +103,76 @@ impl Initializer {
             return Ok(());
         }
         self.held = false;
-        let mut norm = residual_norm(problem, t, z, zp, &mut self.res, stats)
+        self.z_path.copy_from_slice(z);
+        self.zp_path.copy_from_slice(zp);
+        match self.damped_newton(problem, t, z, zp, 0.0, options, stats) {
+            Ok(()) => return Ok(()),
+            // A singular matrix or a residual that cannot be evaluated is not a poor start.
+            Err((kind @ (FailureKind::SingularJacobian | FailureKind::NonFiniteResidual), i)) => {
+                return Err(fail(kind, i));
+            }
+            Err(_) => {}
+        }
+        z.copy_from_slice(&self.z_path);
+        zp.copy_from_slice(&self.zp_path);
+        residual_norm(problem, t, z, zp, &mut self.g0, stats)
             .map_err(|i| fail(FailureKind::NonFiniteResidual, i))?;
+        let worst_at_start = argmax_abs(&self.g0);
+        stats.homotopy_solves += 1;
+        let (mut lambda, mut step) = (0.0, FIRST_HOMOTOPY_STEP);
+        while lambda < 1.0 {
+            let next = (lambda + step).min(1.0);
+            if self
+                .damped_newton(problem, t, z, zp, 1.0 - next, options, stats)
+                .is_ok()
+            {
+                lambda = next;
+                self.z_path.copy_from_slice(z);
+                self.zp_path.copy_from_slice(zp);
+                step *= 2.0;
+            } else {
+                z.copy_from_slice(&self.z_path);
+                zp.copy_from_slice(&self.zp_path);
+                step *= 0.5;
+                if step < MIN_HOMOTOPY_STEP {
+                    return Err(fail(FailureKind::InitializationFailure, worst_at_start));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Damped Newton on `H(u) = G(u) − shift · G(u₀)` (`G(u₀)` in `g0`):
+    /// `u ← u + λ δ` with `M δ = −H(u)`, `M = [∂F/∂x' | ∂F/∂y]`, and `λ`
+    /// halved until `‖H‖₂` decreases (Armijo, factor `1 − 10⁻⁴ λ`) or the
+    /// natural monotonicity test holds. Converged when a full update has
+    /// `‖δ‖ ≤ 10⁻³` in the weighted norm of [`Options`] (taken on the
+    /// current `u`). On failure `z`, `zp` hold the last iterate.
+    #[allow(clippy::too_many_arguments)]
+    fn damped_newton<P: DaeProblem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        t: f64,
+        z: &mut [f64],
+        zp: &mut [f64],
+        shift: f64,
+        options: &Options,
+        stats: &mut Stats,
+    ) -> Result<(), (FailureKind, usize)> {
+        let ns = problem.dims().n_states;
+        let g0 = &self.g0;
+        // `res` keeps G itself (the finite differences of the matrix need it); the norm and
+        // the corrections are those of H.
+        let evaluate = |problem: &mut P, z: &[f64], zp: &[f64], res: &mut [f64], stats: &mut Stats| {
+            residual_norm(problem, t, z, zp, res, stats).map_err(|i| (FailureKind::NonFiniteResidual, i))?;
+            Ok(res.iter().zip(g0).map(|(r, g)| (r - shift * g).powi(2)).sum::<f64>().sqrt())
+        };
+        let correction = |res: &[f64], delta: &mut [f64]| {
+            for ((d, r), g) in delta.iter_mut().zip(res).zip(g0) {
+                *d = shift * g - r;
+            }
+        };
+        let mut norm = evaluate(problem, z, zp, &mut self.res, stats)?;
         let linear = &mut self.linear;
         for _ in 0..MAX_ITERATIONS {
             if norm == 0.0 {
@@ -100,6 +183,7 @@ impl Initializer {
             for ((inc, u), w) in self.increment.iter_mut().zip(&self.u).zip(&self.w) {
                 *inc = (f64::EPSILON.sqrt() * u.abs()).max(1.0 / w);
             }
+            // The matrix of H is that of G: the shift is constant.
             linear
                 .setup(
                     problem,
@@ -111,11 +195,9 @@ impl Initializer {
                     &self.increment,
                     stats,
                 )
-                .map_err(|(kind, j)| fail(kind, j))?;
+?;
             self.held = true;
-            for (d, r) in self.delta.iter_mut().zip(&self.res) {
-                *d = -r;
-            }
+            correction(&self.res, &mut self.delta);
             linear.solve(&mut self.delta);
             // Near the solution the line search cannot see a decrease below
             // rounding; a small enough update is taken in full.
@@ -136,14 +218,7 @@ impl Initializer {
                     &mut self.z_trial,
                     &mut self.zp_trial,
                 );
-                if let Ok(trial) = residual_norm(
-                    problem,
-                    t,
-                    &self.z_trial,
-                    &self.zp_trial,
-                    &mut self.res,
-                    stats,
-                ) {
+                if let Ok(trial) = evaluate(problem, &self.z_trial, &self.zp_trial, &mut self.res, stats) {
                     if trial <= (1.0 - 1e-4 * lambda) * norm {
                         break Some(trial);
                     }
@@ -151,9 +226,7 @@ impl Initializer {
                     // at the trial point, in the weighted norm, must shrink. Unlike ‖F‖₂ it does
                     // not depend on the scaling of the equations (pressures in Pa beside flows
                     // in m3/s), which made the test above reject good steps.
-                    for (d, r) in self.trial_delta.iter_mut().zip(&self.res) {
-                        *d = -r;
-                    }
+                    correction(&self.res, &mut self.trial_delta);
                     linear.solve(&mut self.trial_delta);
                     if wrms(&self.trial_delta, &self.w).0 <= (1.0 - 0.25 * lambda) * natural {
                         break Some(trial);
@@ -165,22 +238,13 @@ impl Initializer {
                 }
             };
             let Some(trial) = accepted else {
-                // Re-evaluate at the last iterate to name the worst equation.
-                residual_norm(problem, t, z, zp, &mut self.res, stats)
-                    .map_err(|i| fail(FailureKind::NonFiniteResidual, i))?;
-                return Err(fail(
-                    FailureKind::InitializationFailure,
-                    argmax_abs(&self.res),
-                ));
+                return Err((FailureKind::InitializationFailure, argmax_abs(&self.res)));
             };
             z.copy_from_slice(&self.z_trial);
             zp.copy_from_slice(&self.zp_trial);
             norm = trial;
         }
-        Err(fail(
-            FailureKind::InitializationFailure,
-            argmax_abs(&self.res),
-        ))
+        Err((FailureKind::InitializationFailure, argmax_abs(&self.res)))
     }
 
     /// Simplified Newton with the held matrix. True with `z`, `zp`

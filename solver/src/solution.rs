@@ -23,6 +23,8 @@ pub struct Stats {
     pub root_evals: usize,
     /// Events handled (state and time events, including event iterations).
     pub events: usize,
+    /// Consistent initializations that needed the homotopy fallback.
+    pub homotopy_solves: usize,
 }
 
 /// An event handled during the simulation.

@@ -509,3 +509,43 @@ fn time_event_not_in_the_future_is_rejected() {
         "{err}"
     );
 }
+
+/// `x' = −x`, `0 = eʸ − c`: from `y = 0` with `c = 10⁶` the Newton step is
+/// `c − 1`, and every damped step down to 1/1024 of it overflows `eʸ`.
+struct ExponentialAlgebraic {
+    c: f64,
+}
+impl DaeProblem for ExponentialAlgebraic {
+    fn dims(&self) -> Dims {
+        Dims {
+            n_states: 1,
+            n_algebraic: 1,
+            n_roots: 0,
+        }
+    }
+    fn initial_values(&mut self, _t: f64, z: &mut [f64], _zp: &mut [f64]) {
+        z[0] = 1.0;
+    }
+    fn residual(&mut self, _t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        res[0] = zp[0] + z[0];
+        res[1] = z[1].exp() - self.c;
+    }
+}
+
+#[test]
+fn homotopy_finds_the_root_damped_newton_overflows_on() {
+    let mut p = ExponentialAlgebraic { c: 1e6 };
+    let (mut z, mut zp) = ([1.0, 0.0], [0.0, 0.0]);
+    let stats =
+        consistent_initialization(&mut p, 0.0, &mut z, &mut zp, &Options::default()).unwrap();
+    assert_eq!(stats.homotopy_solves, 1);
+    // Closed form y = ln c; the last Newton update is ≤ 1e-3 in the weighted norm
+    // (rtol |y| + atol ≈ 1.4e-5), and quadratic convergence leaves far less.
+    assert!((z[1] - 1e6f64.ln()).abs() < 1e-9, "y = {}", z[1]);
+    assert!((zp[0] + 1.0).abs() < 1e-12);
+    // A start near the root needs no homotopy.
+    let (mut z, mut zp) = ([1.0, 13.0], [0.0, 0.0]);
+    let stats =
+        consistent_initialization(&mut p, 0.0, &mut z, &mut zp, &Options::default()).unwrap();
+    assert_eq!(stats.homotopy_solves, 0);
+}
