@@ -179,6 +179,19 @@ impl DaeProblem for CompiledDae<'_> {
         true
     }
 
+    fn n_initial_equations(&self) -> usize {
+        if self.padded() { 0 } else { self.problem.n_initial_equations() }
+    }
+
+    fn free_states(&self) -> &[usize] {
+        self.problem.free_states()
+    }
+
+    fn initial_residual(&mut self, t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        let n = self.problem.len();
+        self.problem.initial_residual(t, &z[..n], &zp[..n], res);
+    }
+
     fn error_test_mask(&self, mask: &mut [bool]) {
         let n = self.problem.len();
         mask[..n].copy_from_slice(self.problem.error_test_mask());

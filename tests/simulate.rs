@@ -274,3 +274,23 @@ fn drive_cycle_mistakes_are_usage_errors() {
     assert_eq!(code, 2);
     assert!(stderr.contains("needs a top-level table `cycle`"), "{stderr}");
 }
+
+#[test]
+fn more_initial_equations_than_free_states_is_an_error_at_the_equation() {
+    let out = out_dir("too_many_initial_equations");
+    let (code, _, stderr) = hybc(&["simulate", "tests/sim/too_many_initial_equations.hyb", "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("2 initial equations, but only 1 states"), "{stderr}");
+    assert!(stderr.contains("too_many_initial_equations.hyb:11:3"), "{stderr}");
+    assert!(stderr.contains("states without `fixed = true`: `x`"), "{stderr}");
+    assert!(!out.exists(), "no result files for a refused model");
+}
+
+#[test]
+fn an_initial_equation_no_free_state_affects_names_the_state() {
+    let out = out_dir("undetermining_initial_equation");
+    let (code, _, stderr) = hybc(&["simulate", "tests/sim/undetermining_initial_equation.hyb", "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("singular iteration matrix at t = 0e0"), "{stderr}");
+    assert!(stderr.contains("at `x`"), "{stderr}");
+}

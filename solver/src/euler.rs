@@ -206,7 +206,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
         };
         s.problem.error_test_mask(&mut s.tested);
         s.problem.initial_values(t, &mut s.z, &mut s.zp);
-        s.reinitialize()?;
+        s.init.solve_with_initial_equations(s.problem, t, &mut s.z, &mut s.zp, &s.options, &mut s.stats)?;
         match s.problem.handle_event(t, EventKind::Initial, &mut s.z) {
             EventOutcome::Continue => {}
             EventOutcome::Reinitialize => s.reinitialize()?,

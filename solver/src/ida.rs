@@ -241,6 +241,20 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
         };
         s.allocate()?;
         s.user().problem.initial_values(t, &mut s.z, &mut s.zp);
+        if s.user().problem.n_initial_equations() > 0 {
+            // IDACalcIC keeps the states as given: the initial equations that
+            // determine some of them are solved first.
+            let mut stats = Stats::default();
+            crate::init::Initializer::new(s.z.len()).solve_with_initial_equations(
+                &mut *s.user().problem,
+                t,
+                &mut s.z,
+                &mut s.zp,
+                &s.options,
+                &mut stats,
+            )?;
+            s.own = sum(&s.own, &stats);
+        }
         s.configure(h_init, h_min, h_max)?;
         s.next_time = next_time_event(&*s.user().problem, t)?;
         s.consistent_values()?;
@@ -577,6 +591,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             lu_factorizations: count(sun::IDAGetNumLinSolvSetups),
             root_evals: count(sun::IDAGetNumGEvals),
             events: 0,
+            homotopy_solves: 0,
         }
     }
 
@@ -848,6 +863,7 @@ fn sum(a: &Stats, b: &Stats) -> Stats {
         lu_factorizations: a.lu_factorizations + b.lu_factorizations,
         root_evals: a.root_evals + b.root_evals,
         events: a.events + b.events,
+        homotopy_solves: a.homotopy_solves + b.homotopy_solves,
     }
 }
 

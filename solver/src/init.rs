@@ -20,6 +20,10 @@ const MAX_HELD_ITERATIONS: usize = 4;
 /// Largest contraction of the held-matrix corrections accepted per iteration.
 const MAX_HELD_RATE: f64 = 0.5;
 
+/// Newton iterations on the initial equations, and the smallest damping.
+const MAX_INITIAL_ITERATIONS: usize = 30;
+const MIN_INITIAL_DAMPING: f64 = 1.0 / 64.0;
+
 /// First continuation step of the homotopy fallback, and the smallest.
 const FIRST_HOMOTOPY_STEP: f64 = 0.125;
 const MIN_HOMOTOPY_STEP: f64 = 1.0 / 4096.0;
@@ -247,6 +251,120 @@ impl Initializer {
         Err((FailureKind::InitializationFailure, argmax_abs(&self.res)))
     }
 
+    /// [`solve`](Self::solve), and the problem's initial equations
+    /// ([`DaeProblem::n_initial_equations`]) on top: Newton on the free states
+    /// they determine, each residual taken after `solve` made `y` and `x'`
+    /// consistent with the states, the Jacobian by finite differences. Which
+    /// `k` of the free states the `k` equations determine is chosen once, by
+    /// column pivoting on the Jacobian scaled by the states' tolerances (the
+    /// states the equations are most sensitive to); the others keep their start
+    /// values. Steps are damped until the scaled residual decreases.
+    pub(crate) fn solve_with_initial_equations<P: DaeProblem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        t: f64,
+        z: &mut [f64],
+        zp: &mut [f64],
+        options: &Options,
+        stats: &mut Stats,
+    ) -> Result<(), StepError> {
+        self.solve(problem, t, z, zp, options, stats)?;
+        let k = problem.n_initial_equations();
+        if k == 0 {
+            return Ok(());
+        }
+        let free = problem.free_states().to_vec();
+        let fail = |kind, component| StepError { kind, t, h: 0.0, component: Some(component) };
+        if free.len() < k {
+            return Err(StepError { kind: FailureKind::InvalidInput("more initial equations than free states"), t, h: 0.0, component: None });
+        }
+        let mut r = vec![0.0; k];
+        let mut r_trial = vec![0.0; k];
+        let initial_residual = |problem: &mut P, z: &[f64], zp: &[f64], r: &mut [f64]| {
+            problem.initial_residual(t, z, zp, r);
+            r.iter().all(|x| x.is_finite())
+        };
+        if !initial_residual(problem, z, zp, &mut r) {
+            return Err(fail(FailureKind::NonFiniteResidual, free[0]));
+        }
+        // Rows scaled by their size at the start so that equations in different units weigh alike.
+        let row_scale: Vec<f64> = r.iter().map(|x| 1.0 / x.abs().max(1.0)).collect();
+        let scaled_norm = |r: &[f64]| r.iter().zip(&row_scale).map(|(x, s)| (x * s).powi(2)).sum::<f64>().sqrt();
+        let (mut z_base, mut zp_base) = (z.to_vec(), zp.to_vec());
+        let mut jacobian = vec![0.0; k * free.len()];
+        let mut chosen: Vec<usize> = Vec::new();
+        let mut lu = crate::linalg::DenseLu::new(k);
+        let mut step = vec![0.0; k];
+        let mut weights = vec![0.0; z.len()];
+        for _ in 0..MAX_INITIAL_ITERATIONS {
+            options.weights(z, &mut weights);
+            // Finite-difference columns, each after re-solving y and x'.
+            for (c, &j) in free.iter().enumerate() {
+                if !chosen.is_empty() && !chosen.contains(&c) {
+                    continue;
+                }
+                let dx = (f64::EPSILON.sqrt() * z[j].abs()).max(1e-3 / weights[j]);
+                z_base.copy_from_slice(z);
+                zp_base.copy_from_slice(zp);
+                z_base[j] += dx;
+                self.solve(problem, t, &mut z_base, &mut zp_base, options, stats)?;
+                if !initial_residual(problem, &z_base, &zp_base, &mut r_trial) {
+                    return Err(fail(FailureKind::NonFiniteResidual, j));
+                }
+                for i in 0..k {
+                    jacobian[c * k + i] = (r_trial[i] - r[i]) / dx;
+                }
+            }
+            if chosen.is_empty() {
+                chosen = select_columns(&jacobian, k, free.len(), &row_scale, &free, &weights)
+                    .ok_or_else(|| fail(FailureKind::SingularJacobian, free[0]))?;
+            }
+            let mut a = lu.matrix_mut();
+            for (col, &c) in chosen.iter().enumerate() {
+                for i in 0..k {
+                    a[(i, col)] = jacobian[c * k + i];
+                }
+            }
+            lu.factor().map_err(|(kind, col)| fail(kind, free[chosen[col]]))?;
+            for (d, x) in step.iter_mut().zip(&r) {
+                *d = -x;
+            }
+            lu.solve(&mut step);
+            let size = step
+                .iter()
+                .zip(&chosen)
+                .map(|(d, &c)| (d * weights[free[c]]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            let norm = scaled_norm(&r);
+            let mut lambda = 1.0;
+            loop {
+                z_base.copy_from_slice(z);
+                zp_base.copy_from_slice(zp);
+                for (d, &c) in step.iter().zip(&chosen) {
+                    z_base[free[c]] += lambda * d;
+                }
+                let solved = self.solve(problem, t, &mut z_base, &mut zp_base, options, stats).is_ok()
+                    && initial_residual(problem, &z_base, &zp_base, &mut r_trial);
+                if solved && (scaled_norm(&r_trial) <= (1.0 - 1e-4 * lambda) * norm || size * lambda <= TOLERANCE) {
+                    break;
+                }
+                lambda *= 0.5;
+                if lambda < MIN_INITIAL_DAMPING {
+                    let worst = (0..k).max_by(|&a, &b| (step[a] * weights[free[chosen[a]]]).abs().total_cmp(&(step[b] * weights[free[chosen[b]]]).abs()));
+                    return Err(fail(FailureKind::InitializationFailure, free[chosen[worst.unwrap_or(0)]]));
+                }
+            }
+            z.copy_from_slice(&z_base);
+            zp.copy_from_slice(&zp_base);
+            r.copy_from_slice(&r_trial);
+            if size <= TOLERANCE {
+                return Ok(());
+            }
+        }
+        Err(fail(FailureKind::InitializationFailure, free[chosen.first().copied().unwrap_or(0)]))
+    }
+
     /// Simplified Newton with the held matrix. True with `z`, `zp`
     /// consistent; false with them as they came.
     fn solve_with_held_matrix<P: DaeProblem + ?Sized>(
@@ -286,6 +404,36 @@ impl Initializer {
         }
         false
     }
+}
+
+/// `k` of the `m` columns of the `k x m` matrix `jacobian` (column-major)
+/// by Gram-Schmidt with column pivoting on the scaled matrix (rows by
+/// `row_scale`, column `c` by the tolerance `1 / weights[free[c]]` of its
+/// state): the most independent, most sensitive columns first. `None` when
+/// the equations do not determine `k` of the states.
+fn select_columns(jacobian: &[f64], k: usize, m: usize, row_scale: &[f64], free: &[usize], weights: &[f64]) -> Option<Vec<usize>> {
+    let mut columns: Vec<Vec<f64>> = (0..m)
+        .map(|c| (0..k).map(|i| jacobian[c * k + i] * row_scale[i] / weights[free[c]]).collect())
+        .collect();
+    let largest = columns.iter().flatten().fold(0.0f64, |a, x| a.max(x.abs()));
+    let mut chosen = Vec::with_capacity(k);
+    for _ in 0..k {
+        let norm = |v: &Vec<f64>| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let best = (0..m).filter(|c| !chosen.contains(c)).max_by(|&a, &b| norm(&columns[a]).total_cmp(&norm(&columns[b])))?;
+        let size = norm(&columns[best]);
+        if !(size > 1e-10 * largest * (k as f64).sqrt()) {
+            return None;
+        }
+        let q: Vec<f64> = columns[best].iter().map(|x| x / size).collect();
+        for c in 0..m {
+            let dot: f64 = columns[c].iter().zip(&q).map(|(a, b)| a * b).sum();
+            for (x, qi) in columns[c].iter_mut().zip(&q) {
+                *x -= dot * qi;
+            }
+        }
+        chosen.push(best);
+    }
+    Some(chosen)
 }
 
 /// `‖F(t, z, z')‖₂`, leaving `F` in `res`; `Err(i)` for the first

@@ -99,6 +99,26 @@ pub trait DaeProblem {
         let _ = mask;
     }
 
+    /// Number of initial equations (Modelica's `initial equation`): conditions
+    /// at the start that replace the start values of as many states from
+    /// [`free_states`](Self::free_states). Zero by default.
+    fn n_initial_equations(&self) -> usize {
+        0
+    }
+
+    /// The states (indices into `z`) whose start values are guesses, from
+    /// which the initial equations determine as many as they number.
+    fn free_states(&self) -> &[usize] {
+        &[]
+    }
+
+    /// Writes the residuals of the initial equations at `(t, z, z')` into
+    /// `res` (`n_initial_equations` components); non-finite on failure.
+    fn initial_residual(&mut self, t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        let _ = (t, z, zp);
+        res.fill(f64::NAN);
+    }
+
     /// Writes the zero-crossing functions `g(t, z, z')` into `g`
     /// (`n_roots` components). A sign change of `g_i` is a state event.
     fn roots(&mut self, t: f64, z: &[f64], zp: &[f64], g: &mut [f64]) {

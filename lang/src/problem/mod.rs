@@ -24,8 +24,13 @@
 //! changes only in [`CompiledProblem::handle_event`]. [`CompiledProblem::roots`] gives the
 //! zero-crossing functions, [`CompiledProblem::next_time_event`] the sample instants.
 //!
+//! # Initial equations
+//! Initial equations are a second residual tape over the same inputs
+//! ([`CompiledProblem::initial_residual`]) with the states they may determine
+//! ([`CompiledProblem::free_states`]); the solver's initialization solves them.
+//!
 //! # Limits (today)
-//! Initial equations and algorithms, top-level inputs, and table partial derivatives (tables
+//! Initial algorithms, top-level inputs, and table partial derivatives (tables
 //! in differentiated equations) are refused with [`ErrorCode::NotSupported`]; so are
 //! continuous-time algorithm sections (see [`hybrid`]). Consistent initialization (of `y` and
 //! `x'` for the given `x`) is the solver's job.
@@ -93,6 +98,10 @@ pub struct CompiledProblem {
     /// Per component of `z`: whether the local error test should weigh it (see
     /// [`CompiledProblem::error_test_mask`]).
     error_test: Vec<bool>,
+    /// Residuals of the initial equations (none: `None`), and the states whose start values
+    /// they may replace.
+    initial_tape: Option<Evaluator>,
+    free_states: Vec<usize>,
 }
 
 /// The compiled discrete part (see [`hybrid`]).
@@ -294,9 +303,6 @@ fn check_supported(model: &FlatModel, structure: &Structure) -> Result<(), Diagn
     let mut errors = Vec::new();
     for a in &model.initial_algorithms {
         errors.push(not_supported("initial algorithm sections are not supported by the simulator yet").at(a.span, "this algorithm"));
-    }
-    for e in &model.initial_equations {
-        errors.push(not_supported("initial equations are not supported by the simulator yet").at(e.span, "this initial equation"));
     }
     for (i, v) in model.variables.iter().enumerate() {
         let unprovided = structure.roles[i] == VarRole::Known && !matches!(v.kind, VarKind::Parameter | VarKind::Constant);
@@ -687,6 +693,7 @@ impl CompiledProblem {
             .map_err(|e| vec![tape_error("zero-crossing functions", e)])?;
         let condition_tape = compile_outputs(&conditions, &slots, model).map_err(|e| vec![tape_error("`when` conditions", e)])?;
         let action_tape = compile_outputs(&action_exprs, &slots, model).map_err(|e| vec![tape_error("`when` actions", e)])?;
+        let (initial_tape, free_states) = compile_initial_equations(model, structure, &slots, &substitute)?;
         let mut sweep = Vec::new();
         for (e, q) in &sweep_exprs {
             let Some(&slot) = slots.quantities.get(q) else { continue };
@@ -810,6 +817,8 @@ impl CompiledProblem {
             events,
             sweep,
             error_test,
+            initial_tape,
+            free_states,
         })
     }
 
@@ -899,6 +908,28 @@ impl CompiledProblem {
             }
         }
         true
+    }
+
+    /// Number of initial equations (`initial equation` sections).
+    pub fn n_initial_equations(&self) -> usize {
+        self.initial_tape.as_ref().map_or(0, |e| e.tape.n_outputs())
+    }
+
+    /// The states (indices into `z`) whose start values are guesses: those without
+    /// `fixed = true`, and the derivative states of chains. The initial equations determine as
+    /// many of them as they number; the others keep their start values.
+    pub fn free_states(&self) -> &[usize] {
+        &self.free_states
+    }
+
+    /// Residuals `lhs - rhs` of the initial equations at `(t, z, z')` into `res`; false (and
+    /// NaN) when the evaluation failed.
+    pub fn initial_residual(&mut self, t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) -> bool {
+        let ok = self.load_inputs(t, z, zp) && self.initial_tape.as_mut().is_some_and(|e| e.eval(&self.inputs, res));
+        if !ok {
+            res.iter_mut().for_each(|r| *r = f64::NAN);
+        }
+        ok
     }
 
     /// Tangent sweeps of the residual per iteration matrix (columns with disjoint rows share one).
@@ -1186,6 +1217,53 @@ impl CompiledProblem {
         z[n_states..n].copy_from_slice(&inputs[Z_START + n_states..Z_START + n]);
         Ok(changed)
     }
+}
+
+/// The residual tape of the initial equations (after alias substitution) and the states they
+/// may determine. An initial equation that reads something the simulation does not compute, or
+/// more initial equations than free states, is an error at the equation.
+fn compile_initial_equations(
+    model: &FlatModel,
+    structure: &Structure,
+    slots: &QuantitySlots<'_>,
+    substitute: &dyn Fn(&Expr) -> Expr,
+) -> Result<(Option<Evaluator>, Vec<usize>), Diagnostics> {
+    let free_states: Vec<usize> = structure
+        .states
+        .iter()
+        .enumerate()
+        .filter(|(_, q)| {
+            let fixed = structure.aliases.start.get(&q.var).map_or(model.var(q.var).fixed == Some(true), |m| m.fixed);
+            q.order > 0 || !fixed
+        })
+        .map(|(i, _)| i)
+        .collect();
+    if model.initial_equations.is_empty() {
+        return Ok((None, free_states));
+    }
+    let residuals: Vec<Expr> = model.initial_equations.iter().map(|e| substitute(&Expr::binary(BinaryOp::Sub, e.lhs.clone(), e.rhs.clone()))).collect();
+    let mut errors = Vec::new();
+    for (r, eq) in residuals.iter().zip(&model.initial_equations) {
+        if let Err(e) = compile_outputs(std::slice::from_ref(r), slots, model) {
+            errors.push(tape_error("initial equation", e).at(eq.span, "this initial equation"));
+        }
+    }
+    let k = residuals.len();
+    if k > free_states.len() {
+        let names: Vec<String> = free_states.iter().map(|&i| format!("`{}`", structure.name(model, structure.states[i]))).collect();
+        let mut d = Diagnostic::error(
+            ErrorCode::InvalidConstruct,
+            format!("{k} initial equations, but only {} states have a start value that is not fixed", free_states.len()),
+        )
+        .at(model.initial_equations[free_states.len()].span, "one initial equation too many");
+        d = d.note(if names.is_empty() { "every state has `fixed = true`".to_string() } else { format!("states without `fixed = true`: {}", names.join(", ")) });
+        errors.push(d.help("remove `fixed = true` from the start value an initial equation should replace"));
+    }
+    if !errors.is_empty() {
+        return Err(errors);
+    }
+    let tape = compile_outputs(&residuals, slots, model).map_err(|e| vec![tape_error("initial equations", e)])?;
+    Ok((Some(Evaluator::new(tape)), free_states))
 }
 
 /// Start values of the components `quantities`: the merged start of the alias class, else the
