@@ -122,6 +122,9 @@ pub struct BackwardEuler<'p, P: HybridProblem + ?Sized> {
     zp: Vec<f64>,
     /// `z(t⁻)` before the last event.
     z_left: Vec<f64>,
+    /// `z`, `zp` kept while a failed fixed step is retried in substeps.
+    z_save: Vec<f64>,
+    zp_save: Vec<f64>,
     /// Whether `zp` of algebraic components comes from a step.
     algebraic_rates: bool,
     linear: LinearSystem,
@@ -182,6 +185,8 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             z: v(),
             zp: v(),
             z_left: v(),
+            z_save: v(),
+            zp_save: v(),
             algebraic_rates: false,
             linear: LinearSystem::new(n),
             init: Initializer::new(n),
@@ -407,7 +412,9 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
                 self.stats.newton_failures += 1;
             }
             let Some((_, h_max)) = adaptive else {
-                result.map_err(|e| self.error(e, h_try))?;
+                if let Err(e) = result {
+                    self.substeps(t_new).map_err(|_| self.error(e, h_try))?;
+                }
                 return Ok(t_new);
             };
             let failure = match result {
@@ -459,6 +466,39 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
                 return Err(self.error((kind, failure.1), h_try));
             }
         }
+    }
+
+    /// After a failed fixed step: the same interval in 2, 4, 8 and 16 equal
+    /// substeps, so the grid is kept (a mode switch inside the step, such as
+    /// a torque clamp becoming active, can need a shorter step). `t`, `z`,
+    /// `zp` are left as they were; `z_new`, `zp_new` hold the end.
+    fn substeps(&mut self, t_new: f64) -> Result<(), (FailureKind, usize)> {
+        let t0 = self.t;
+        self.z_save.copy_from_slice(&self.z);
+        self.zp_save.copy_from_slice(&self.zp);
+        let mut result = Err((FailureKind::ConvergenceFailure, 0));
+        for level in 1..=4 {
+            let m = 1usize << level;
+            result = Ok(());
+            for i in 1..=m {
+                let t_i = if i == m { t_new } else { t0 + (t_new - t0) * i as f64 / m as f64 };
+                if let Err(e) = self.attempt(t_i, t_i - self.t) {
+                    result = Err(e);
+                    break;
+                }
+                self.t = t_i;
+                self.z.copy_from_slice(&self.z_new);
+                self.zp.copy_from_slice(&self.zp_new);
+            }
+            self.t = t0;
+            self.z.copy_from_slice(&self.z_save);
+            self.zp.copy_from_slice(&self.zp_save);
+            if result.is_ok() {
+                self.stats.substepped += 1;
+                break;
+            }
+        }
+        result
     }
 
     /// One backward Euler attempt to `t_new = t + h`. Returns the weighted

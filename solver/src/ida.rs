@@ -592,6 +592,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             root_evals: count(sun::IDAGetNumGEvals),
             events: 0,
             homotopy_solves: 0,
+            substepped: 0,
         }
     }
 
@@ -864,6 +865,7 @@ fn sum(a: &Stats, b: &Stats) -> Stats {
         root_evals: a.root_evals + b.root_evals,
         events: a.events + b.events,
         homotopy_solves: a.homotopy_solves + b.homotopy_solves,
+        substepped: a.substepped + b.substepped,
     }
 }
 

@@ -25,6 +25,8 @@ pub struct Stats {
     pub events: usize,
     /// Consistent initializations that needed the homotopy fallback.
     pub homotopy_solves: usize,
+    /// Fixed steps that failed and were taken in substeps.
+    pub substepped: usize,
 }
 
 /// An event handled during the simulation.

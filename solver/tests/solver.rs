@@ -549,3 +549,40 @@ fn homotopy_finds_the_root_damped_newton_overflows_on() {
         consistent_initialization(&mut p, 0.0, &mut z, &mut zp, &Options::default()).unwrap();
     assert_eq!(stats.homotopy_solves, 0);
 }
+
+/// `x' = −k x³`: from `x = 1` with `k h = 2` the predictor `x + h x'` lands at −1, and
+/// Newton on the cubic `y + 2 y³ = 1` needs more than the 4 iterations allowed from there
+/// (at rtol 1e-6); shorter steps start nearer and converge.
+struct CubicDecay {
+    k: f64,
+}
+impl DaeProblem for CubicDecay {
+    fn dims(&self) -> Dims {
+        Dims {
+            n_states: 1,
+            n_algebraic: 0,
+            n_roots: 0,
+        }
+    }
+    fn initial_values(&mut self, _t: f64, z: &mut [f64], _zp: &mut [f64]) {
+        z[0] = 1.0;
+    }
+    fn residual(&mut self, _t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        res[0] = zp[0] + self.k * z[0].powi(3);
+    }
+}
+impl HybridProblem for CubicDecay {}
+
+#[test]
+fn a_failed_fixed_step_is_retried_in_substeps_on_the_same_grid() {
+    let mut p = CubicDecay { k: 20.0 };
+    let sol = simulate(&mut p, &fixed(1.0, 0.1)).expect("substeps rescue the first step");
+    assert!(sol.stats.substepped >= 1, "{:?}", sol.stats);
+    // The output grid is the fixed one.
+    assert_eq!(sol.len(), 11);
+    // Closed form x = 1 / sqrt(1 + 2 k t) = 0.15617 at t = 1; first-order backward Euler with
+    // h = 0.1 on this decay: measured 0.16513 (+5.7 %), bound 10 %.
+    let x_end = sol.last().unwrap().1[0];
+    let exact = 1.0 / 41f64.sqrt();
+    assert!(((x_end - exact) / exact).abs() < 0.1, "x(1) = {x_end}");
+}
