@@ -128,6 +128,10 @@ pub struct BackwardEuler<'p, P: HybridProblem + ?Sized> {
     /// Whether `zp` of algebraic components comes from a step.
     algebraic_rates: bool,
     linear: LinearSystem,
+    /// The previous iteration matrix and its `cj`, kept when a step of another size needed a
+    /// new one (fixed steps cut short at events alternate between two sizes).
+    linear_spare: LinearSystem,
+    cj_spare: Option<f64>,
     init: Initializer,
     /// `cj` of the factored matrix; `None` when no valid factorization.
     cj_matrix: Option<f64>,
@@ -189,6 +193,8 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             zp_save: v(),
             algebraic_rates: false,
             linear: LinearSystem::new(n),
+            linear_spare: LinearSystem::new(n),
+            cj_spare: None,
             init: Initializer::new(n),
             cj_matrix: None,
             rate: UNKNOWN_RATE,
@@ -518,8 +524,13 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
         let stale = |cj_matrix: f64| !(0.6..=1.67).contains(&(cj / cj_matrix));
         let mut fresh = false;
         if self.cj_matrix.is_none_or(stale) {
-            self.refresh(t_new, cj)?;
-            fresh = true;
+            // The matrix of the step size before a short step (to an event) serves again after it.
+            std::mem::swap(&mut self.linear, &mut self.linear_spare);
+            std::mem::swap(&mut self.cj_matrix, &mut self.cj_spare);
+            if self.cj_matrix.is_none_or(stale) {
+                self.refresh(t_new, cj)?;
+                fresh = true;
+            }
         }
         loop {
             match self.newton(t_new, cj) {
