@@ -509,3 +509,80 @@ fn time_event_not_in_the_future_is_rejected() {
         "{err}"
     );
 }
+
+/// `x' = −x`, `0 = eʸ − c`: from `y = 0` with `c = 10⁶` the Newton step is
+/// `c − 1`, and every damped step down to 1/1024 of it overflows `eʸ`.
+struct ExponentialAlgebraic {
+    c: f64,
+}
+impl DaeProblem for ExponentialAlgebraic {
+    fn dims(&self) -> Dims {
+        Dims {
+            n_states: 1,
+            n_algebraic: 1,
+            n_roots: 0,
+        }
+    }
+    fn initial_values(&mut self, _t: f64, z: &mut [f64], _zp: &mut [f64]) {
+        z[0] = 1.0;
+    }
+    fn residual(&mut self, _t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        res[0] = zp[0] + z[0];
+        res[1] = z[1].exp() - self.c;
+    }
+}
+
+#[test]
+fn homotopy_finds_the_root_damped_newton_overflows_on() {
+    let mut p = ExponentialAlgebraic { c: 1e6 };
+    let (mut z, mut zp) = ([1.0, 0.0], [0.0, 0.0]);
+    let stats =
+        consistent_initialization(&mut p, 0.0, &mut z, &mut zp, &Options::default()).unwrap();
+    assert_eq!(stats.homotopy_solves, 1);
+    // Closed form y = ln c; the last Newton update is ≤ 1e-3 in the weighted norm
+    // (rtol |y| + atol ≈ 1.4e-5), and quadratic convergence leaves far less.
+    assert!((z[1] - 1e6f64.ln()).abs() < 1e-9, "y = {}", z[1]);
+    assert!((zp[0] + 1.0).abs() < 1e-12);
+    // A start near the root needs no homotopy.
+    let (mut z, mut zp) = ([1.0, 13.0], [0.0, 0.0]);
+    let stats =
+        consistent_initialization(&mut p, 0.0, &mut z, &mut zp, &Options::default()).unwrap();
+    assert_eq!(stats.homotopy_solves, 0);
+}
+
+/// `x' = −k x³`: from `x = 1` with `k h = 2` the predictor `x + h x'` lands at −1, and
+/// Newton on the cubic `y + 2 y³ = 1` needs more than the 4 iterations allowed from there
+/// (at rtol 1e-6); shorter steps start nearer and converge.
+struct CubicDecay {
+    k: f64,
+}
+impl DaeProblem for CubicDecay {
+    fn dims(&self) -> Dims {
+        Dims {
+            n_states: 1,
+            n_algebraic: 0,
+            n_roots: 0,
+        }
+    }
+    fn initial_values(&mut self, _t: f64, z: &mut [f64], _zp: &mut [f64]) {
+        z[0] = 1.0;
+    }
+    fn residual(&mut self, _t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        res[0] = zp[0] + self.k * z[0].powi(3);
+    }
+}
+impl HybridProblem for CubicDecay {}
+
+#[test]
+fn a_failed_fixed_step_is_retried_in_substeps_on_the_same_grid() {
+    let mut p = CubicDecay { k: 20.0 };
+    let sol = simulate(&mut p, &fixed(1.0, 0.1)).expect("substeps rescue the first step");
+    assert!(sol.stats.substepped >= 1, "{:?}", sol.stats);
+    // The output grid is the fixed one.
+    assert_eq!(sol.len(), 11);
+    // Closed form x = 1 / sqrt(1 + 2 k t) = 0.15617 at t = 1; first-order backward Euler with
+    // h = 0.1 on this decay: measured 0.16513 (+5.7 %), bound 10 %.
+    let x_end = sol.last().unwrap().1[0];
+    let exact = 1.0 / 41f64.sqrt();
+    assert!(((x_end - exact) / exact).abs() < 0.1, "x(1) = {x_end}");
+}
