@@ -53,6 +53,14 @@ enum Command {
     /// failed (the points before the failure are written, the summary says `partial: true`),
     /// 2 on a usage error.
     Simulate(SimulateArgs),
+    /// Run several models on a drive cycle (2 at a time) and compare them with the base vehicle:
+    /// the design document's Table 8.2 (fuel economy per phase, SOC-corrected where the model has
+    /// `E_stored`, and the improvement dFE over the base vehicle in %), the uncorrected fuel
+    /// economy, mean engine and hybrid efficiencies, energy-balance closure, driver error.
+    /// Writes `DIR/compare.csv` and `DIR/compare.md`. A model that fails is a row with its error.
+    ///
+    /// Exits with 0 when every model ran, 1 when one failed, 2 on a usage error.
+    Compare(CompareArgs),
     /// Write Markdown documentation of a library: a page per package (file) with every class's
     /// documentation, base classes and elements (kind, type, unit, default, description), and an
     /// index.
@@ -80,6 +88,26 @@ enum Command {
 }
 
 #[derive(Args, Debug)]
+struct CompareArgs {
+    /// The `.hyb` files of the models (one model each).
+    #[arg(required = true)]
+    files: Vec<PathBuf>,
+    /// The base vehicle (default: the file named `base.hyb` among FILES, else the first).
+    #[arg(long, value_name = "FILE")]
+    base: Option<PathBuf>,
+    /// Additional library directory (repeatable).
+    #[arg(long = "lib", value_name = "DIR")]
+    libs: Vec<PathBuf>,
+    /// Directory for `compare.csv` and `compare.md`.
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    out: PathBuf,
+    /// How each model is run; default cycle `nedc` and `--step 0.01` (the vehicle models'
+    /// settings) unless given.
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Args, Debug)]
 struct SimulateArgs {
     #[command(flatten)]
     model: ModelArgs,
@@ -96,6 +124,16 @@ struct SimulateArgs {
     /// at every solver point.
     #[arg(long, value_name = "DT")]
     interval: Option<f64>,
+    /// After the run, the UN ECE R101 Annex 8 regression: run the model at several initial SOCs
+    /// (its top-level parameter `soc_start`; 2 runs at a time), fit the fuel economy against
+    /// the stored-energy balance and report the value at zero balance and r^2; writes
+    /// `DIR/<model>.r101.json`.
+    #[arg(long)]
+    r101: bool,
+    /// The initial SOCs of `--r101`, separated by commas (default: the model's soc_start
+    /// -0.1, -0.05, +0.05, +0.1).
+    #[arg(long, value_name = "SOC,SOC,...", requires = "r101", value_delimiter = ',')]
+    r101_levels: Option<Vec<f64>>,
 }
 
 /// How to run a simulation: shared by `simulate` and the `// simulate:` line of test models.
@@ -144,19 +182,29 @@ impl RunArgs {
         Ok(settings)
     }
 
-    /// Puts the chosen drive cycle into the model's table `cycle`; returns its duration, or
-    /// `None` without `--cycle`/`--cycle-file`.
-    pub fn apply_cycle(&self, model: &mut hyb_lang::flat::FlatModel, libraries: &[PathBuf]) -> Result<Option<f64>, String> {
-        let cycle = match (&self.cycle, &self.cycle_file) {
+    /// The chosen drive cycle (`--cycle`, `--cycle-file`), or `None`.
+    pub fn load_cycle(&self, libraries: &[PathBuf]) -> Result<Option<crate::cycles::DriveCycle>, String> {
+        Ok(Some(match (&self.cycle, &self.cycle_file) {
             (Some(name), _) => {
                 let dir = libraries.iter().map(|l| l.join("cycles")).find(|d| d.is_dir()).ok_or("no `cycles/` folder in the library paths")?;
                 crate::cycles::builtin(name, &dir).map_err(|e| e.to_string())?
             }
             (None, Some(file)) => crate::cycles::read_trace(file, &file.display().to_string()).map_err(|e| e.to_string())?,
             (None, None) => return Ok(None),
-        };
+        }))
+    }
+
+    /// Puts the chosen drive cycle into the model's table `cycle`; returns its duration, or
+    /// `None` without `--cycle`/`--cycle-file`.
+    pub fn apply_cycle(&self, model: &mut hyb_lang::flat::FlatModel, libraries: &[PathBuf]) -> Result<Option<f64>, String> {
+        Ok(self.apply_cycle_get(model, libraries)?.map(|c| c.duration()))
+    }
+
+    /// As [`RunArgs::apply_cycle`], returning the cycle.
+    pub fn apply_cycle_get(&self, model: &mut hyb_lang::flat::FlatModel, libraries: &[PathBuf]) -> Result<Option<crate::cycles::DriveCycle>, String> {
+        let Some(cycle) = self.load_cycle(libraries)? else { return Ok(None) };
         crate::simulate::replace_cycle_table(model, &cycle)?;
-        Ok(Some(cycle.duration()))
+        Ok(Some(cycle))
     }
 }
 
@@ -196,6 +244,7 @@ where
         Command::Check(model) => check(&model),
         Command::Flatten { model, json, structure } => flatten(&model, json, structure),
         Command::Simulate(args) => simulate(&args),
+        Command::Compare(args) => compare(&args),
         Command::Doc { root, out } => match crate::doc::document(&root, &out) {
             Ok(report) => {
                 for p in &report.problems {
@@ -240,7 +289,18 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
         Ok(flat) => flat,
         Err(diagnostics) => return report(&sources, &diagnostics),
     };
-    let settings = args.run.apply_cycle(&mut flat, &options.library_paths).and_then(|d| args.run.settings(args.vars.clone(), d));
+    let cycle = match args.run.apply_cycle_get(&mut flat, &options.library_paths) {
+        Ok(c) => c,
+        Err(message) => return usage(message),
+    };
+    // --r101 needs the top-level parameter `soc_start`: checked before the (long) runs.
+    if args.r101 && !flat.variables.iter().any(|v| v.name == "soc_start") {
+        return usage(format!(
+            "`--r101` runs the model at several initial SOCs through its top-level parameter `soc_start`, which `{}` does not have",
+            flat.name
+        ));
+    }
+    let settings = args.run.settings(args.vars.clone(), cycle.as_ref().map(|c| c.duration()));
     let settings = match settings.and_then(|s| {
         let s = crate::simulate::RunSettings { interval: args.interval, ..s };
         s.validate().map(|_| s)
@@ -260,7 +320,7 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
         eprintln!("error: {message}");
         return ExitCode::from(EXIT_USAGE_ERROR);
     }
-    let report = match crate::simulate::run(&mut problem, &settings, &args.out) {
+    let report = match crate::simulate::run(&mut problem, &settings, &args.out, cycle.as_ref()) {
         Ok(r) => r,
         Err(message) => {
             eprintln!("error: {message}");
@@ -289,7 +349,31 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
     if s.final_values.len() > shown.len() {
         println!("  ... ({} more in {})", s.final_values.len() - shown.len(), report.csv.display());
     }
-    println!("wrote {} and {}", report.csv.display(), report.summary.display());
+    print!("{}", crate::report::render(&s.report));
+    println!("wrote {}, {} and {}", report.csv.display(), report.summary.display(), report.report_csv.display());
+    if args.r101 {
+        let default = problem.known_values().iter().find(|(n, _)| n == "soc_start").map(|(_, v)| *v).unwrap_or(0.5);
+        let levels = args.r101_levels.clone().unwrap_or_else(|| crate::compare::r101_levels(default));
+        let started = std::time::Instant::now();
+        let prepared = crate::compare::Prepared { flat, structure, cycle, settings: crate::simulate::RunSettings { vars: None, ..settings } };
+        let regression = crate::compare::r101(&prepared, &args.run.set, &levels);
+        print!("{}", crate::report::render_regression(&regression));
+        let path = args.out.join(format!("{}.r101.json", s.model));
+        let written = serde_json::to_string_pretty(&regression)
+            .map_err(|e| e.to_string())
+            .and_then(|text| crate::simulate::write_atomically(&path, |f| std::io::Write::write_all(f, text.as_bytes())));
+        match written {
+            Ok(()) => println!("wrote {} ({} runs, {:.1} s)", path.display(), levels.len(), started.elapsed().as_secs_f64()),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(EXIT_MODEL_ERROR);
+            }
+        }
+        if regression.runs.iter().any(|r| r.error.is_some()) {
+            eprintln!("error: a run of the R101 regression failed (see above)");
+            return ExitCode::from(EXIT_MODEL_ERROR);
+        }
+    }
     match &s.error {
         Some(e) => {
             eprintln!("error: the solver failed: {e}; the results up to the failure are written (partial)");
@@ -297,6 +381,67 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
         }
         None => ExitCode::SUCCESS,
     }
+}
+
+fn compare(args: &CompareArgs) -> ExitCode {
+    let mut run = args.run.clone();
+    if run.cycle.is_none() && run.cycle_file.is_none() {
+        run.cycle = Some("nedc".into());
+    }
+    if run.step.is_none() {
+        run.step = Some(0.01);
+    }
+    if let Err(message) = run.settings(None, Some(1.0)) {
+        eprintln!("error: {message}");
+        return ExitCode::from(EXIT_USAGE_ERROR);
+    }
+    let mut files = args.files.clone();
+    let base = match &args.base {
+        Some(b) => match files.iter().position(|f| f == b) {
+            Some(i) => i,
+            None => {
+                files.insert(0, b.clone());
+                0
+            }
+        },
+        None => files.iter().position(|f| f.file_name().is_some_and(|n| n == "base.hyb")).unwrap_or(0),
+    };
+    let started = std::time::Instant::now();
+    let rows = crate::compare::run_all(&files, &args.libs, &run);
+    let (header, cells) = crate::compare::table(&rows, base);
+    let cycle = run.cycle.clone().or_else(|| run.cycle_file.as_ref().map(|f| f.display().to_string())).unwrap_or_default();
+    print!("{}", crate::compare::to_text(&header, &cells));
+    let title = format!(
+        "Fuel economy on {cycle} (l/100 km; SOC-corrected by the stored-energy balance where the model has `E_stored`), dFE = improvement over {} in % (design document Table 8.2)",
+        rows[base].model
+    );
+    let write = || -> Result<(), String> {
+        std::fs::create_dir_all(&args.out).map_err(|e| format!("cannot create {}: {e}", args.out.display()))?;
+        let text = crate::compare::to_csv(&header, &cells)?;
+        crate::simulate::write_atomically(&args.out.join("compare.csv"), |f| std::io::Write::write_all(f, text.as_bytes()))?;
+        let md = crate::compare::to_markdown(&title, &header, &cells);
+        crate::simulate::write_atomically(&args.out.join("compare.md"), |f| std::io::Write::write_all(f, md.as_bytes()))
+    };
+    if let Err(e) = write() {
+        eprintln!("error: {e}");
+        return ExitCode::from(EXIT_MODEL_ERROR);
+    }
+    println!(
+        "wrote {} and {} ({} models, {:.1} s)",
+        args.out.join("compare.csv").display(),
+        args.out.join("compare.md").display(),
+        rows.len(),
+        started.elapsed().as_secs_f64()
+    );
+    if rows.iter().any(|r| r.result.is_err()) {
+        for r in rows.iter().filter(|r| r.result.is_err()) {
+            if let Err(e) = &r.result {
+                eprintln!("error: {} ({}): {}", r.model, r.file.display(), e.trim_end());
+            }
+        }
+        return ExitCode::from(EXIT_MODEL_ERROR);
+    }
+    ExitCode::SUCCESS
 }
 
 fn check(args: &ModelArgs) -> ExitCode {

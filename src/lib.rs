@@ -3,10 +3,12 @@
 //! and writes files.
 
 pub mod cli;
+pub mod compare;
 pub mod cycles;
 pub mod doc;
 pub mod model_tests;
 pub mod render;
+pub mod report;
 pub mod simulate;
 
 use std::path::{Path, PathBuf};

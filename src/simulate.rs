@@ -217,6 +217,8 @@ impl HybridProblem for CompiledDae<'_> {
 pub struct RunReport {
     pub csv: PathBuf,
     pub summary: PathBuf,
+    /// `<model>.report.csv`: the report's phase rows.
+    pub report_csv: PathBuf,
     pub summary_data: Summary,
 }
 
@@ -234,6 +236,9 @@ pub struct Summary {
     /// True when the solver failed: the CSV holds the points before the failure.
     pub partial: bool,
     pub error: Option<String>,
+    /// The run report (`crate::report::Report`: phases, SOC correction, driver, energy
+    /// analysis); its fields are documented in `src/report.rs`.
+    pub report: crate::report::Report,
 }
 
 /// One variable's value at the final time.
@@ -363,7 +368,7 @@ pub fn restore_discrete_state(problem: &mut CompiledProblem, times: &[f64], k: u
 }
 
 /// Writes `path` through a temporary file in the same directory and a rename.
-fn write_atomically(path: &Path, write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>) -> Result<(), String> {
+pub fn write_atomically(path: &Path, write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>) -> Result<(), String> {
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp"));
     let result = std::fs::File::create(&tmp).and_then(|mut f| {
@@ -378,8 +383,10 @@ fn write_atomically(path: &Path, write: impl FnOnce(&mut std::fs::File) -> std::
     Ok(())
 }
 
-/// Runs the solver on a compiled problem and writes the result files into `out`.
-pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path) -> Result<RunReport, String> {
+/// Runs the solver on a compiled problem and writes the result files into `out`: the CSV, the
+/// summary with the run report, and the report's phase table `<model>.report.csv`. `cycle` (the
+/// drive cycle put into the model, `--cycle`) gives the report its phases.
+pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path, cycle: Option<&crate::cycles::DriveCycle>) -> Result<RunReport, String> {
     settings.validate()?;
     select_columns(problem.output_names(), settings.vars.as_deref())?;
     let Integration { solution, failure: error } = integrate(problem, settings, true)?;
@@ -389,6 +396,10 @@ pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path) ->
     let model = problem.model_name().to_string();
     let csv_path = out.join(format!("{model}.csv"));
     let summary_path = out.join(format!("{model}.summary.json"));
+    let report_path = out.join(format!("{model}.report.csv"));
+    let series = crate::report::Series::from_solution(problem, &solution);
+    let report = crate::report::compute(&series, cycle.map(|c| (c.name.as_str(), c.phases.as_slice())));
+    drop(series);
 
     let mut values = vec![0.0; names.len()];
     let mut final_values = Vec::new();
@@ -447,8 +458,10 @@ pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path) ->
         final_values,
         partial: error.is_some(),
         error,
+        report,
     };
+    write_atomically(&report_path, |f| f.write_all(crate::report::phases_csv(&summary.report).as_bytes()))?;
     let text = serde_json::to_string_pretty(&summary).map_err(|e| format!("cannot write the summary: {e}"))?;
     write_atomically(&summary_path, |f| f.write_all(text.as_bytes()))?;
-    Ok(RunReport { csv: csv_path, summary: summary_path, summary_data: summary })
+    Ok(RunReport { csv: csv_path, summary: summary_path, report_csv: report_path, summary_data: summary })
 }
