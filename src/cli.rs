@@ -101,6 +101,9 @@ struct CompareArgs {
     /// Directory for `compare.csv` and `compare.md`.
     #[arg(long, value_name = "DIR", default_value = "out")]
     out: PathBuf,
+    /// Error-controlled steps instead of the default fixed step 0.01 s.
+    #[arg(long, conflicts_with = "step")]
+    adaptive: bool,
     /// How each model is run; default cycle `nedc` and `--step 0.01` (the vehicle models'
     /// settings) unless given.
     #[command(flatten)]
@@ -388,7 +391,7 @@ fn compare(args: &CompareArgs) -> ExitCode {
     if run.cycle.is_none() && run.cycle_file.is_none() {
         run.cycle = Some("nedc".into());
     }
-    if run.step.is_none() {
+    if run.step.is_none() && !args.adaptive {
         run.step = Some(0.01);
     }
     if let Err(message) = run.settings(None, Some(1.0)) {

@@ -386,6 +386,13 @@ fn opt(x: Option<f64>, digits: usize) -> String {
     }
 }
 
+fn pct(x: Option<f64>) -> String {
+    match x {
+        Some(v) if v.is_finite() => format!("{:.1} %", v * 100.0),
+        _ => "n/a".into(),
+    }
+}
+
 /// The printed report: the phase table, the correction, the driver, the efficiencies and the
 /// energy analysis.
 pub fn render(report: &Report) -> String {
@@ -425,9 +432,9 @@ pub fn render(report: &Report) -> String {
     }
     let _ = writeln!(
         s,
-        "  mean engine efficiency {} %, mean hybrid efficiency (eq. 4.4.1.1) {} %",
-        opt(report.eta_engine_mean.map(|e| e * 100.0), 1),
-        opt(report.eta_hybrid_mean.map(|e| e * 100.0), 1)
+        "  mean engine efficiency {}, mean hybrid efficiency (eq. 4.4.1.1) {}",
+        pct(report.eta_engine_mean),
+        pct(report.eta_hybrid_mean)
     );
     match &report.driver {
         Some(d) => {
