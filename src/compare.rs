@@ -189,7 +189,9 @@ pub fn table(rows: &[Row], base: usize) -> (Vec<String>, Vec<Vec<String>>) {
                 c.push(f(r.energy.as_ref().map(|e| e.closure_error_rel * 100.0), 3));
                 c.push(f(r.driver.as_ref().map(|d| d.v_err_max_mps), 3));
                 c.push(format!("{:.1}", o.seconds));
-                c.push(if i == base { "ok (base)".into() } else { "ok".into() });
+                let corrected = r.phases.iter().any(|p| p.fuel_economy_corrected_l_100km.is_some());
+                let what = if corrected { "SOC-corrected" } else { "uncorrected" };
+                c.push(if i == base { format!("ok, {what} (base)") } else { format!("ok, {what}") });
             }
             Err(e) => {
                 c.extend(std::iter::repeat_n(String::new(), header.len() - 2));
