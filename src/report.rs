@@ -13,7 +13,8 @@
 //! UN ECE R101 Annex 8 (hybrids that are not externally chargeable) corrects the measured fuel
 //! consumption to a zero balance of the storage; its reference method is the regression over
 //! several tests of its Appendix 2 ([`regression`], `hybc simulate --r101`; the fit is accepted
-//! when r^2 >= 0.64). For a single run the report gives, in its place, the correction by the
+//! when r^2 >= 0.64, the threshold the issue states: the R101 text itself was not found with the
+//! search tools, so the paragraph is not checked). For a single run the report gives, in its place, the correction by the
 //! stored-energy balance that the design document uses (eq. 3.1.7, the fuel equivalent of the
 //! stored energy):
 //!

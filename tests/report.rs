@@ -30,12 +30,15 @@ fn json(path: &Path) -> Value {
     serde_json::from_str(&text).expect("JSON")
 }
 
-/// Runs `file` on the NEDC (error-controlled: the toy models' fixed-step runs fail at the first
+/// Runs `file` on the NEDC unless `extra` names a `--cycle` (error-controlled: the toy models' fixed-step runs fail at the first
 /// table breakpoint, /work/requests/reports.md 1) and returns the summary's report and stdout.
 fn run_nedc(file: &str, test: &str, extra: &[&str]) -> (Value, String, PathBuf) {
     let out = out_dir(test);
     let o = out.display().to_string();
-    let mut args = vec!["simulate", file, "--cycle", "nedc", "--out", &o];
+    let mut args = vec!["simulate", file, "--out", &o];
+    if !extra.contains(&"--cycle") {
+        args.extend_from_slice(&["--cycle", "nedc"]);
+    }
     args.extend_from_slice(extra);
     let (code, stdout, stderr) = hybc(&args);
     assert_eq!(code, 0, "{stdout}\n{stderr}");
@@ -106,6 +109,20 @@ fn phases_fuel_correction_and_driver_error_match_the_closed_form() {
     // The printed report.
     let printed: String = stdout.lines().skip_while(|l| !l.starts_with("report")).take_while(|l| !l.starts_with("wrote")).map(|l| format!("{l}\n")).collect();
     insta::assert_snapshot!("toy_report", printed);
+}
+
+/// FTP-75: bags 1-3 (0-505 s, 505-1369 s, 1369-1874 s: the UDDS of library/cycles/udds.csv,
+/// 1369 s, and a repeat of its first
+/// 505 s, src/cycles.rs) and the whole cycle; bag 3 drives bag 1's trace, so the same distance.
+#[test]
+fn ftp75_bags() {
+    let (r, _, _) = run_nedc(&model("toy.hyb"), "ftp", &["--cycle", "ftp75"]);
+    let names: Vec<&str> = r["phases"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["bag 1", "bag 2", "bag 3", "FTP-75"]);
+    let (b1, b3) = (phase(&r, "bag 1"), phase(&r, "bag 3"));
+    assert_eq!((num(&b1["end_s"]), num(&b3["start_s"]), num(&b3["end_s"])), (505.0, 1369.0, 1874.0));
+    close(num(&b3["distance_m"]), num(&b1["distance_m"]), 1e-4, "bag 3 = bag 1 distance");
+    close(num(&b1["fuel_l"]), 1e-4 * 505.0 + 5e-5 * num(&b1["distance_m"]), 1e-9, "bag 1 fuel");
 }
 
 /// The shaft balance: exact in the toy model (closure 0), 2 % too much traction with
