@@ -121,7 +121,8 @@ fn ftp75_bags() {
     assert_eq!(names, ["bag 1", "bag 2", "bag 3", "FTP-75"]);
     let (b1, b3) = (phase(&r, "bag 1"), phase(&r, "bag 3"));
     assert_eq!((num(&b1["end_s"]), num(&b3["start_s"]), num(&b3["end_s"])), (505.0, 1369.0, 1874.0));
-    close(num(&b3["distance_m"]), num(&b1["distance_m"]), 1e-4, "bag 3 = bag 1 distance");
+    // (the error-controlled distance integral differs by 1.5e-4 between the two)
+    close(num(&b3["distance_m"]), num(&b1["distance_m"]), 5e-4, "bag 3 = bag 1 distance");
     close(num(&b1["fuel_l"]), 1e-4 * 505.0 + 5e-5 * num(&b1["distance_m"]), 1e-9, "bag 1 fuel");
 }
 
