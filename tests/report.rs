@@ -242,3 +242,31 @@ fn base_vehicle_report_and_closure() {
     // No storage: no correction.
     assert!(r["correction"].is_null());
 }
+
+/// The report's arithmetic on a hand-made series: the speed-error RMS is weighted by time
+/// (trapezoid between points), not averaged over points, and phase boundaries between two
+/// points are interpolated linearly.
+/// v_err = 1, 1, 0, 0 at t = 0, 1, 2, 10: integral of e^2 = 1 + 0.5 + 0 = 1.5 over 10 s, RMS
+/// sqrt(0.15) = 0.3873 (the mean over points would give sqrt(0.5) = 0.707); phase [0, 4]:
+/// distance 100 m/s t and fuel 1e-3 l/s t at t = 4: 400 m, 4e-3 l, 1 l/100 km.
+#[test]
+fn time_weighted_rms_and_interpolated_boundaries() {
+    use hybc::cycles::Phase;
+    let mut s = hybc::report::Series { times: vec![0.0, 1.0, 2.0, 10.0], ..Default::default() };
+    s.values.insert("v_err".into(), vec![1.0, 1.0, 0.0, 0.0]);
+    s.values.insert("distance".into(), vec![0.0, 100.0, 200.0, 1000.0]);
+    s.values.insert("fuel_volume_l".into(), vec![0.0, 1e-3, 2e-3, 1e-2]);
+    let phases = [Phase { name: "a".into(), start: 0.0, end: 4.0 }, Phase { name: "b".into(), start: 4.0, end: 10.0 }];
+    let r = hybc::report::compute(&s, Some(("C", &phases)));
+    let d = r.driver.as_ref().unwrap();
+    assert!((d.v_err_rms_mps - 0.15f64.sqrt()).abs() < 1e-12, "{d:?}");
+    assert_eq!(d.v_err_max_mps, 1.0);
+    let a = &r.phases[0];
+    assert_eq!((a.name.as_str(), a.distance_m, a.fuel_l), ("a", Some(400.0), Some(4e-3)));
+    assert!((a.fuel_economy_l_100km.unwrap() - 1.0).abs() < 1e-12);
+    // Phase a's error: e^2 integral 1.5 over 4 s.
+    assert!((a.v_err_rms_mps.unwrap() - (1.5f64 / 4.0).sqrt()).abs() < 1e-12);
+    assert_eq!(r.phases.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(), ["a", "b", "C"]);
+    // No energy flows, no storage: those parts are not available.
+    assert!(r.energy.is_none() && r.correction.is_none() && r.eta_engine_mean.is_none());
+}
