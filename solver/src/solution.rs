@@ -23,6 +23,10 @@ pub struct Stats {
     pub root_evals: usize,
     /// Events handled (state and time events, including event iterations).
     pub events: usize,
+    /// Consistent initializations that needed the homotopy fallback.
+    pub homotopy_solves: usize,
+    /// Fixed steps that failed and were taken in substeps.
+    pub substepped: usize,
 }
 
 /// An event handled during the simulation.
