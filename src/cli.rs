@@ -410,7 +410,18 @@ fn compare(args: &CompareArgs) -> ExitCode {
         None => files.iter().position(|f| f.file_name().is_some_and(|n| n == "base.hyb")).unwrap_or(0),
     };
     let started = std::time::Instant::now();
-    let rows = crate::compare::run_all(&files, &args.libs, &run);
+    let mut rows = crate::compare::run_all(&files, &args.libs, &run);
+    // Files of base classes (`partial model`, e.g. models/phv_common.hyb) are not models: left
+    // out of the table, with a note (the base row is never left out).
+    let base_file = files[base].clone();
+    rows.retain(|r| match &r.result {
+        Err(e) if crate::compare::is_partial_class(e) && r.file != base_file => {
+            eprintln!("note: {} is a partial class (a base for other models), not compared", r.file.display());
+            false
+        }
+        _ => true,
+    });
+    let base = rows.iter().position(|r| r.file == base_file).unwrap_or(0);
     let (header, cells) = crate::compare::table(&rows, base);
     let cycle = run.cycle.clone().or_else(|| run.cycle_file.as_ref().map(|f| f.display().to_string())).unwrap_or_default();
     print!("{}", crate::compare::to_text(&header, &cells));

@@ -117,6 +117,12 @@ pub struct Row {
     pub result: Result<Outcome, String>,
 }
 
+/// Whether a failure says the file's class is partial (a base class such as
+/// `models/phv_common.hyb`, not a model): `hybc compare` leaves those out with a note.
+pub fn is_partial_class(error: &str) -> bool {
+    error.contains("is a partial class and cannot be simulated")
+}
+
 /// Runs every file (2 workers).
 pub fn run_all(files: &[PathBuf], libs: &[PathBuf], run: &RunArgs) -> Vec<Row> {
     parallel_map(files, 2, |file| {
@@ -226,7 +232,16 @@ pub fn to_text(header: &[String], rows: &[Vec<String>]) -> String {
     let keep: Vec<usize> = (0..header.len()).filter(|&i| !header[i].contains("uncorrected") && header[i] != "eta_hybrid %").collect();
     let width: Vec<usize> = keep.iter().map(|&i| rows.iter().map(|r| r[i].len()).chain([header[i].len()]).max().unwrap_or(0)).collect();
     let line = |cells: &dyn Fn(usize) -> String| {
-        keep.iter().zip(&width).map(|(&i, &w)| if i == 0 { format!("{:<w$}", cells(i)) } else { format!("{:>w$}", cells(i)) }).collect::<Vec<_>>().join("  ")
+        keep.iter()
+            .zip(&width)
+            .map(|(&i, &w)| match i {
+                0 => format!("{:<w$}", cells(i)),
+                // The status (long for a failed model) is last and not padded.
+                _ if i + 1 == header.len() => cells(i),
+                _ => format!("{:>w$}", cells(i)),
+            })
+            .collect::<Vec<_>>()
+            .join("  ")
     };
     let mut s = line(&|i| header[i].clone());
     s.push('\n');
