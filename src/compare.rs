@@ -209,11 +209,14 @@ pub fn table(rows: &[Row], base: usize) -> (Vec<String>, Vec<Vec<String>>) {
     (header, cells)
 }
 
+/// `compare.csv`: the table's cells, numbers without units (the header names them); an empty
+/// cell is "not available", and the base row's dFE (Table 8.2's "x") is empty too, so that every
+/// column but `model` and `status` parses as numbers.
 pub fn to_csv(header: &[String], rows: &[Vec<String>]) -> Result<String, String> {
     let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record(header).map_err(|e| e.to_string())?;
     for r in rows {
-        w.write_record(r).map_err(|e| e.to_string())?;
+        w.write_record(r.iter().map(|c| if c == "x" { "" } else { c.as_str() })).map_err(|e| e.to_string())?;
     }
     String::from_utf8(w.into_inner().map_err(|e| e.to_string())?).map_err(|e| e.to_string())
 }

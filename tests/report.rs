@@ -209,7 +209,7 @@ fn compare_two_models_and_a_failing_one() {
     assert_eq!(rows.len(), 3);
     assert_eq!(rows[0][0], "r101");
     assert_eq!(rows[0][col("NEDC FE l/100km")], "5.000");
-    assert_eq!(rows[0][col("NEDC dFE %")], "x");
+    assert_eq!(rows[0][col("NEDC dFE %")], "", "the base's dFE: empty in the CSV (\"x\" in the Markdown)");
     // The toy's corrected FE with the trace distances: (a t + b s - 2 p t / e_V) / (s / 1e5).
     for (name, t, s) in [("ECE", 780.0, ECE_M), ("EUDC", 400.0, NEDC_M - ECE_M), ("NEDC", 1180.0, NEDC_M)] {
         let fe = (1e-4 * t + 5e-5 * s - 2.0 * 100.0 * t / 32e6) / (s / 1e5);
@@ -221,7 +221,7 @@ fn compare_two_models_and_a_failing_one() {
     assert_eq!(rows[1][col("eta_engine %")], "25.0");
     assert!(rows[2][col("status")].starts_with("failed: ") && rows[2][col("status")].contains("cycle"), "{:?}", rows[2]);
     let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
-    assert!(md.contains("| toy |") && md.contains("Table 8.2"), "{md}");
+    assert!(md.contains("| toy |") && md.contains("| r101 | 5.000 | x |") && md.contains("Table 8.2"), "{md}");
 }
 
 /// models/base.hyb on the NEDC: the report's phases reproduce models/README.md's figures and
