@@ -5,7 +5,9 @@
 pub mod cli;
 pub mod cycles;
 pub mod doc;
+pub mod html;
 pub mod model_tests;
+pub mod plot;
 pub mod render;
 pub mod simulate;
 
