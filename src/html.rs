@@ -172,7 +172,7 @@ pub fn format_number(x: f64) -> String {
     if !x.is_finite() {
         return x.to_string();
     }
-    if x == x.trunc() && x.abs() < 1e15 {
+    if x == x.trunc() && x.abs() < 1e7 {
         return format!("{}", x as i64);
     }
     let a = x.abs();

@@ -156,6 +156,11 @@ pub(crate) fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()>
     result
 }
 
+/// Tick labels without a fractional part (time, speed, rpm, torque, kJ).
+fn int_label(x: &f64) -> String {
+    format!("{x:.0}")
+}
+
 fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
@@ -293,6 +298,8 @@ impl Figure for SpeedSoc {
                 .configure_mesh()
                 .x_desc("time [s]")
                 .y_desc("speed [km/h]")
+                .x_label_formatter(&int_label)
+                .y_label_formatter(&int_label)
                 .label_style((FONT_FAMILY, 14))
                 .light_line_style(RGBColor(235, 235, 235))
                 .draw()
@@ -328,6 +335,7 @@ impl Figure for SpeedSoc {
                 .configure_mesh()
                 .x_desc("time [s]")
                 .y_desc("SOC [%]")
+                .x_label_formatter(&int_label)
                 .label_style((FONT_FAMILY, 14))
                 .light_line_style(RGBColor(235, 235, 235))
                 .draw()
@@ -605,6 +613,8 @@ impl Figure for EngineFigure<'_> {
         chart
             .configure_mesh()
             .x_desc("engine speed [rpm]")
+            .x_label_formatter(&int_label)
+            .y_label_formatter(&int_label)
             .y_desc("engine torque [N.m]")
             .label_style((FONT_FAMILY, 14))
             .light_line_style(RGBColor(238, 238, 238))
@@ -716,6 +726,7 @@ impl Figure for EnergyFigure<'_> {
             .y_labels(0)
             .y_label_formatter(&|_| String::new())
             .x_desc("energy [kJ]")
+            .x_label_formatter(&int_label)
             .label_style((FONT_FAMILY, 14))
             .light_line_style(RGBColor(238, 238, 238))
             .draw()
