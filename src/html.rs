@@ -177,7 +177,11 @@ pub fn format_number(x: f64) -> String {
     }
     let a = x.abs();
     if !(1e-3..1e7).contains(&a) {
-        return format!("{x:.5e}");
+        let s = format!("{x:.5e}");
+        return match s.split_once('e') {
+            Some((m, e)) if m.contains('.') => format!("{}e{e}", m.trim_end_matches('0').trim_end_matches('.')),
+            _ => s,
+        };
     }
     let digits = (5 - a.log10().floor() as i32).clamp(0, 9) as usize;
     let s = format!("{x:.digits$}");

@@ -636,7 +636,8 @@ impl Figure for EngineFigure<'_> {
             // The level's value at the segment that reaches furthest right (lines end at the
             // right border or at the full-load curve, where there is room for a number).
             if let Some(s) = c.segments.iter().max_by(|a, b| (a[0].0 + a[1].0).total_cmp(&(b[0].0 + b[1].0))) {
-                let font = (FONT_FAMILY, 12).into_font().color(&color);
+                // Right-aligned at the segment, so that a label at the right border stays inside.
+                let font = (FONT_FAMILY, 12).into_font().color(&color).pos(Pos::new(HPos::Right, VPos::Bottom));
                 let at = ((s[0].0 + s[1].0) / 2.0, (s[0].1 + s[1].1) / 2.0);
                 chart.draw_series(std::iter::once(Text::new(format!("{}", c.level), at, font))).map_err(err)?;
             }
