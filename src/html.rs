@@ -597,25 +597,47 @@ pub fn write_run_page_with(out_dir: &Path, model: &str, opts: &PageOptions) -> R
 // ---------------------------------------------------------------------------------------------
 // The comparison page
 
-/// The rows of Fig. 8.3 from `compare.csv`: (model, phase, delta_fe_percent) where the value is
-/// a number (a failed model or the base's own row without a delta are left out).
-pub fn compare_rows(cols: &Columns, value_column: &str) -> Vec<CompareRow> {
-    let (Some(m), Some(p), Some(v)) = (cols.index("model"), cols.index("phase"), cols.index(value_column)) else {
-        return Vec::new();
-    };
-    cols.rows
+/// The rows of Fig. 8.3 from `compare.csv`, in either layout:
+/// - long: columns `model`, `phase` and `long_column` (e.g. `delta_fe_percent`), one row per
+///   model and phase;
+/// - wide (as `hybc compare` writes it): a `model` column and one column per phase named
+///   `<phase><wide_suffix>` (e.g. `ECE dFE %`).
+///
+/// Cells that are not numbers (a failed model, the base's own `x`) are left out.
+pub fn compare_rows(cols: &Columns, long_column: &str, wide_suffix: &str) -> Vec<CompareRow> {
+    let Some(m) = cols.index("model") else { return Vec::new() };
+    let number = |r: &Vec<String>, k: usize| r.get(k).and_then(|c| c.parse::<f64>().ok()).filter(|x| x.is_finite());
+    if let (Some(p), Some(v)) = (cols.index("phase"), cols.index(long_column)) {
+        return cols
+            .rows
+            .iter()
+            .filter_map(|r| Some(CompareRow { model: r.get(m)?.clone(), phase: r.get(p)?.clone(), value: number(r, v)? }))
+            .collect();
+    }
+    let phase_columns: Vec<(usize, String)> = cols
+        .names
         .iter()
-        .filter_map(|r| {
-            let value = r.get(v)?.parse::<f64>().ok().filter(|x| x.is_finite())?;
-            Some(CompareRow { model: r.get(m)?.clone(), phase: r.get(p)?.clone(), value })
-        })
-        .collect()
+        .enumerate()
+        .filter_map(|(k, n)| n.strip_suffix(wide_suffix).map(|p| (k, p.trim().to_string())))
+        .filter(|(_, p)| !p.is_empty())
+        .collect();
+    let mut out = Vec::new();
+    for r in &cols.rows {
+        let Some(model) = r.get(m) else { continue };
+        for (k, phase) in &phase_columns {
+            if let Some(value) = number(r, *k) {
+                out.push(CompareRow { model: model.clone(), phase: phase.clone(), value });
+            }
+        }
+    }
+    out
 }
 
-/// The comparison page `out_dir/compare.html` from `out_dir/compare.csv` (columns `model`,
-/// `phase`, `fe_l_per_100km`, `delta_fe_percent`, any others shown as they are): the table and
-/// the Fig. 8.3 bars of the fuel-economy change per model and phase (and of the fuel economy
-/// itself).
+/// The comparison page `out_dir/compare.html` from `out_dir/compare.csv` (long layout: columns
+/// `model`, `phase`, `fe_l_per_100km`, `delta_fe_percent`; or the wide layout of `hybc compare`:
+/// `model`, `<phase> FE l/100km`, `<phase> dFE %`; any other columns shown as they are): the
+/// table and the Fig. 8.3 bars of the fuel-economy change per model and phase (and of the fuel
+/// economy itself).
 pub fn write_compare_page(out_dir: &Path) -> Result<Page, HtmlError> {
     write_compare_page_with(out_dir, &PageOptions::discover())
 }
@@ -629,17 +651,17 @@ pub fn write_compare_page_with(out_dir: &Path, opts: &PageOptions) -> Result<Pag
     let _ = writeln!(body, "<h2>Fuel economy per model and phase (<a href=\"compare.csv\">compare.csv</a>)</h2>");
     body.push_str(&csv_table(&cols));
     let mut figs = String::new();
-    // A saving is a negative change of l/100 km; the design document's Fig. 8.3 plots the
-    // improvement, so the column is drawn as it is and the axis says which sign is which.
-    let delta = compare_rows(&cols, "delta_fe_percent");
+    // The change is drawn with the sign compare.csv gives it (`hybc compare`: improvement,
+    // (FE_base - FE) / FE_base, positive when the model uses less fuel, as in Fig. 8.3).
+    let delta = compare_rows(&cols, "delta_fe_percent", " dFE %");
     if delta.is_empty() {
-        page.skipped.push("fuel-economy change: compare.csv has no numeric delta_fe_percent with model and phase".into());
+        page.skipped.push("fuel-economy change: compare.csv has no numeric delta_fe_percent or `<phase> dFE %` column".into());
     } else {
         figs.push_str(&figure(out_dir, "compare.delta_fe", "Fuel-economy change against the base vehicle per model and phase (Fig. 8.3)", opts.png, &mut page, &|p| {
-            plot::comparison_bars(&delta, "Fuel-economy change against the base vehicle", "delta FE [%] (negative: less fuel)", p)
+            plot::comparison_bars(&delta, "Fuel-economy change against the base vehicle", "delta FE [%] (as in compare.csv)", p)
         }));
     }
-    let fe = compare_rows(&cols, "fe_l_per_100km");
+    let fe = compare_rows(&cols, "fe_l_per_100km", " FE l/100km");
     if !fe.is_empty() {
         figs.push_str(&figure(out_dir, "compare.fe", "Fuel economy per model and phase (Table 8.2)", opts.png, &mut page, &|p| {
             plot::comparison_bars(&fe, "Fuel economy", "fuel economy [l/100 km]", p)

@@ -8,12 +8,30 @@ use hybc::html::{self, PageOptions};
 use hybc::plot::{self, CompareRow, EnergyBar, EngineMap, OperatingPoints, PlotError, SpeedSoc};
 use std::path::{Path, PathBuf};
 
-/// A fresh, empty directory for one test.
-fn temp_dir(name: &str) -> PathBuf {
+/// A fresh, empty directory for one test, removed when the test passes (kept for a look when
+/// it fails).
+struct TempDir(PathBuf);
+
+impl std::ops::Deref for TempDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn temp_dir(name: &str) -> TempDir {
     let dir = std::env::temp_dir().join(format!("hybc-plot-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    dir
+    TempDir(dir)
 }
 
 fn engine_data(file: &str) -> PathBuf {
@@ -75,7 +93,7 @@ fn speed_and_soc_svg_and_png() {
     // Two panels (speed, SOC): the taller size.
     assert_eq!(png_size(&png), (1000, 720));
     // No temporary file is left behind.
-    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.file_name()).collect();
+    let left: Vec<_> = std::fs::read_dir(&*dir).unwrap().flatten().map(|e| e.file_name()).collect();
     assert_eq!(left.len(), 2, "{left:?}");
 
     // Without SOC: one panel, no SOC label.
@@ -335,6 +353,24 @@ fn compare_page() {
         assert_has_text(&texts, wanted, &dir.join("compare.delta_fe.svg"));
     }
     assert!(!texts.iter().any(|t| t.contains("Broken")), "a failed model has no bars: {texts:?}");
+
+    // The wide layout `hybc compare` writes: one column per phase, the base marked `x`.
+    let wide = temp_dir("compare_wide");
+    std::fs::write(
+        wide.join("compare.csv"),
+        "model,ECE FE l/100km,ECE dFE %,NEDC FE l/100km,NEDC dFE %,ECE uncorrected l/100km,status\n\
+         Base,7.2,x,5.75,x,7.2,ok\nHEV,4.9,31.94,4.4,23.48,5.0,ok\nBroken,,,,,,failed\n",
+    )
+    .unwrap();
+    let cols = html::Columns::read(&wide.join("compare.csv")).unwrap();
+    let delta = html::compare_rows(&cols, "delta_fe_percent", " dFE %");
+    let row = |m: &str, p: &str, v: f64| CompareRow { model: m.into(), phase: p.into(), value: v };
+    assert_eq!(delta, vec![row("HEV", "ECE", 31.94), row("HEV", "NEDC", 23.48)]);
+    let fe = html::compare_rows(&cols, "fe_l_per_100km", " FE l/100km");
+    assert_eq!(fe.len(), 4, "{fe:?}");
+    html::write_compare_page_with(&wide, &PageOptions::default()).unwrap();
+    assert_has_text(&svg_texts(&wide.join("compare.delta_fe.svg")), "31.9", &wide.join("compare.delta_fe.svg"));
+
     let e = html::write_compare_page_with(&temp_dir("compare_none"), &PageOptions::default()).unwrap_err();
     assert!(e.to_string().contains("compare.csv"), "{e}");
 }
