@@ -430,6 +430,13 @@ pub fn phases_from_json(v: &Value) -> Option<Vec<Phase>> {
     }
 }
 
+/// The phases without the rows that cover other phases (a report's total row, e.g. "NEDC" over
+/// 0-1180 s after ECE and EUDC), so that only the boundaries between phases are marked.
+pub fn without_totals(phases: Vec<Phase>) -> Vec<Phase> {
+    let covers = |p: &Phase, q: &Phase| q.start >= p.start && q.end <= p.end && (q.end - q.start) < (p.end - p.start);
+    phases.iter().filter(|p| !phases.iter().any(|q| covers(p, q))).cloned().collect()
+}
+
 /// Phases from the columns of a report CSV (the same names as [`phases_from_json`]).
 fn phases_from_csv(cols: &Columns) -> Option<Vec<Phase>> {
     let col = |keys: &[&str]| keys.iter().find_map(|k| cols.index(k));
@@ -479,8 +486,8 @@ pub fn write_run_page_with(out_dir: &Path, model: &str, opts: &PageOptions) -> R
     let phases = opts
         .phases
         .clone()
-        .or_else(|| report.and_then(phases_from_json))
-        .or_else(|| report_csv.as_ref().and_then(phases_from_csv))
+        .or_else(|| report.and_then(phases_from_json).map(without_totals))
+        .or_else(|| report_csv.as_ref().and_then(phases_from_csv).map(without_totals))
         .or_else(|| {
             let name = summary.pointer("/options/cycle").or_else(|| summary.get("cycle")).and_then(Value::as_str)?;
             let dir = opts.cycles_dir.as_ref()?;
@@ -651,14 +658,17 @@ pub fn write_compare_page_with(out_dir: &Path, opts: &PageOptions) -> Result<Pag
     let _ = writeln!(body, "<h2>Fuel economy per model and phase (<a href=\"compare.csv\">compare.csv</a>)</h2>");
     body.push_str(&csv_table(&cols));
     let mut figs = String::new();
-    // The change is drawn with the sign compare.csv gives it (`hybc compare`: improvement,
-    // (FE_base - FE) / FE_base, positive when the model uses less fuel, as in Fig. 8.3).
+    // The change is drawn with the sign compare.csv gives it. `hybc compare` (wide layout)
+    // writes the improvement (FE_base - FE) / FE_base, positive when the model uses less fuel,
+    // as Fig. 8.3 plots it; the long layout's sign is whatever its writer chose.
     let delta = compare_rows(&cols, "delta_fe_percent", " dFE %");
+    let long = cols.index("phase").is_some() && cols.index("delta_fe_percent").is_some();
+    let y_desc = if long { "delta_fe_percent [%]" } else { "FE improvement against the base [%]" };
     if delta.is_empty() {
         page.skipped.push("fuel-economy change: compare.csv has no numeric delta_fe_percent or `<phase> dFE %` column".into());
     } else {
         figs.push_str(&figure(out_dir, "compare.delta_fe", "Fuel-economy change against the base vehicle per model and phase (Fig. 8.3)", opts.png, &mut page, &|p| {
-            plot::comparison_bars(&delta, "Fuel-economy change against the base vehicle", "delta FE [%] (as in compare.csv)", p)
+            plot::comparison_bars(&delta, "Fuel-economy change against the base vehicle", y_desc, p)
         }));
     }
     let fe = compare_rows(&cols, "fe_l_per_100km", " FE l/100km");

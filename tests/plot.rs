@@ -266,7 +266,8 @@ fn write_run(dir: &Path, with_csv: bool) {
             "closure_percent": 0.12,
             "phases": [
                 {"name": "first", "start": 0.0, "end": 10.0, "fe_l_per_100km": 6.1},
-                {"name": "second", "start": 10.0, "end": 20.0, "fe_l_per_100km": 5.2}
+                {"name": "second", "start": 10.0, "end": 20.0, "fe_l_per_100km": 5.2},
+                {"name": "whole", "start": 0.0, "end": 20.0, "fe_l_per_100km": 5.6}
             ],
             "driver": {"v_err_max": 0.4, "v_err_rms": 0.08}
         }
@@ -307,6 +308,9 @@ fn run_page_has_tables_and_figures() {
     // The phases came from the report: the speed figure names them.
     let texts = svg_texts(&dir.join("Toy.speed_soc.svg"));
     assert_has_text(&texts, "second", &dir.join("Toy.speed_soc.svg"));
+    // The total row (it covers the others) marks no boundary.
+    assert!(!texts.iter().any(|t| t == "whole"), "{texts:?}");
+    assert!(text.contains("whole"), "but it is in the report table");
 }
 
 #[test]
