@@ -102,13 +102,21 @@ pub struct Columns {
 impl Columns {
     /// Reads a CSV file with a header row.
     pub fn read(path: &Path) -> Result<Columns, HtmlError> {
+        Columns::read_where(path, &|_| true)
+    }
+
+    /// Reads only the columns whose name `keep` accepts (a run's CSV without `--interval` can
+    /// hold every solver point of every variable: the figures need a few columns of it).
+    pub fn read_where(path: &Path, keep: &dyn Fn(&str) -> bool) -> Result<Columns, HtmlError> {
         let read = |e: String| HtmlError::Read { path: path.to_path_buf(), reason: e };
         let mut r = csv::ReaderBuilder::new().flexible(true).from_path(path).map_err(|e| read(e.to_string()))?;
-        let names = r.headers().map_err(|e| read(e.to_string()))?.iter().map(|s| s.trim().to_string()).collect();
+        let header: Vec<String> = r.headers().map_err(|e| read(e.to_string()))?.iter().map(|s| s.trim().to_string()).collect();
+        let kept: Vec<usize> = (0..header.len()).filter(|&k| keep(&header[k])).collect();
+        let names = kept.iter().map(|&k| header[k].clone()).collect();
         let mut rows = Vec::new();
         for rec in r.records() {
             let rec = rec.map_err(|e| HtmlError::Format { path: path.to_path_buf(), reason: e.to_string() })?;
-            rows.push(rec.iter().map(|s| s.trim().to_string()).collect());
+            rows.push(kept.iter().map(|&k| rec.get(k).unwrap_or("").trim().to_string()).collect());
         }
         Ok(Columns { names, rows })
     }
@@ -369,6 +377,10 @@ fn figure(
 // ---------------------------------------------------------------------------------------------
 // The run page
 
+/// The time-series columns the figures use (see [`write_run_page_with`] for the fallbacks).
+const SERIES_COLUMNS: [&str; 10] =
+    ["time", "v_cycle", "v", "car.v", "soc", "w_engine", "rpm", "powertrain.w_e", "tau_engine", "powertrain.tau_e"];
+
 /// The report variables of the convention (models/README.md, "Report variables"), shown first.
 pub const REPORT_VARIABLES: [&str; 26] = [
     "distance", "fuel_volume_l", "fuel_economy", "soc", "E_stored", "soc_start", "s_nom", "eta_engine_mean",
@@ -460,7 +472,7 @@ pub fn write_run_page_with(out_dir: &Path, model: &str, opts: &PageOptions) -> R
     let summary_path = out_dir.join(format!("{model}.summary.json"));
     let summary = read_json(&summary_path)?;
     let mut page = Page { html: out_dir.join(format!("{model}.html")), ..Page::default() };
-    let series = match Columns::read(&out_dir.join(format!("{model}.csv"))) {
+    let series = match Columns::read_where(&out_dir.join(format!("{model}.csv")), &|n| SERIES_COLUMNS.contains(&n)) {
         Ok(c) => Some(c),
         Err(e) => {
             page.skipped.push(format!("time-series figures: {e}"));

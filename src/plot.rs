@@ -198,9 +198,20 @@ pub fn series_color(i: usize) -> RGBColor {
     C[i % C.len()]
 }
 
-/// Points (x, y) of two series with both finite.
+/// Most points a line is drawn with: a run written at every solver point (no `--interval`)
+/// has 1e5 and more, which a figure cannot show and an SVG file should not hold.
+pub const MAX_LINE_POINTS: usize = 4000;
+
+/// Points (x, y) of two series with both finite, every k-th point so that at most
+/// [`MAX_LINE_POINTS`] remain (the last point always kept).
 fn xy(x: &[f64], y: &[f64], scale: f64) -> Vec<(f64, f64)> {
-    x.iter().zip(y).filter(|(a, b)| a.is_finite() && b.is_finite()).map(|(&a, &b)| (a, b * scale)).collect()
+    let n = x.len().min(y.len());
+    let stride = n.div_ceil(MAX_LINE_POINTS).max(1);
+    (0..n)
+        .filter(|k| k % stride == 0 || *k + 1 == n)
+        .filter(|&k| x[k].is_finite() && y[k].is_finite())
+        .map(|k| (x[k], y[k] * scale))
+        .collect()
 }
 
 // ---------------------------------------------------------------------------------------------

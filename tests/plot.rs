@@ -107,6 +107,24 @@ fn speed_and_soc_svg_and_png() {
 }
 
 #[test]
+fn long_runs_are_thinned() {
+    // 50 000 samples (a run written at every solver point): each line keeps at most
+    // MAX_LINE_POINTS + 1 points.
+    let dir = temp_dir("long");
+    let time: Vec<f64> = (0..50_000).map(|k| k as f64 * 0.01).collect();
+    let v: Vec<f64> = time.iter().map(|t| (t / 50.0).sin().abs() * 20.0).collect();
+    let data = SpeedSoc { time, v_cycle: Some(v.clone()), v: Some(v), ..SpeedSoc::default() };
+    let svg = dir.join("long.svg");
+    plot::speed_and_soc(&data, &svg).unwrap();
+    let text = std::fs::read_to_string(&svg).unwrap();
+    let doc = roxmltree::Document::parse(&text).unwrap();
+    let lines: Vec<usize> =
+        doc.descendants().filter(|n| n.has_tag_name("polyline")).map(|n| n.attribute("points").unwrap_or("").split_whitespace().count()).collect();
+    let longest = lines.iter().copied().max().unwrap_or(0);
+    assert!(longest > 1000 && longest <= plot::MAX_LINE_POINTS + 1, "{lines:?}");
+}
+
+#[test]
 fn errors_name_the_file() {
     let dir = temp_dir("errors");
     let bad = dir.join("speed.pdf");
@@ -367,6 +385,9 @@ fn compare_page() {
     )
     .unwrap();
     let cols = html::Columns::read(&wide.join("compare.csv")).unwrap();
+    let some = html::Columns::read_where(&wide.join("compare.csv"), &|n| n == "model" || n == "status").unwrap();
+    assert_eq!(some.names, ["model", "status"]);
+    assert_eq!(some.rows[2], ["Broken", "failed"]);
     let delta = html::compare_rows(&cols, "delta_fe_percent", " dFE %");
     let row = |m: &str, p: &str, v: f64| CompareRow { model: m.into(), phase: p.into(), value: v };
     assert_eq!(delta, vec![row("HEV", "ECE", 31.94), row("HEV", "NEDC", 23.48)]);
