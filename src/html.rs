@@ -260,6 +260,13 @@ pub fn json_tables(v: &Value, depth: usize) -> String {
                     }
                 }
             }
+            // The row's name first (JSON objects come with sorted keys).
+            for name in ["phase", "name", "model"] {
+                if let Some(k) = keys.iter().position(|k| k == name) {
+                    let key = keys.remove(k);
+                    keys.insert(0, key);
+                }
+            }
             out.push_str("<table>\n<tr>");
             for k in &keys {
                 let _ = write!(out, "<th>{}</th>", escape(k));
@@ -319,7 +326,7 @@ pub fn csv_table(cols: &Columns) -> String {
 
 const STYLE: &str = "body{font-family:'DejaVu Sans',Verdana,sans-serif;margin:1.5em auto;max-width:1100px;color:#222;padding:0 1em}
 h1{font-size:1.6em;border-bottom:2px solid #0072b2}h2{font-size:1.25em;margin-top:1.6em;color:#0072b2}
-table{border-collapse:collapse;margin:0.5em 0 1em;font-size:0.9em}th,td{border:1px solid #ccc;padding:2px 8px;text-align:left}
+table{border-collapse:collapse;margin:0.5em 0 1em;font-size:0.9em;display:block;overflow-x:auto;max-width:100%}th,td{border:1px solid #ccc;padding:2px 8px;text-align:left}
 th{background:#f0f4f8}td.num{text-align:right;font-variant-numeric:tabular-nums}
 figure{margin:1em 0}figure svg{max-width:100%;height:auto}figcaption{font-size:0.85em;color:#555}
 .note{color:#a33}details{margin:0.5em 0}";

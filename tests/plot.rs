@@ -407,7 +407,8 @@ fn html_helpers() {
     assert_eq!(html::format_number(5.754372), "5.75437");
     assert_eq!(html::format_number(2.042539e7), "2.04254e7");
     assert_eq!(html::format_number(1e-8), "1e-8");
-    let v = serde_json::json!({"a": 1.5, "rows": [{"x": 1, "y": "p"}, {"x": 2, "z": true}]});
+    let v = serde_json::json!({"a": 1.5, "rows": [{"x": 1, "y": "p"}, {"x": 2, "z": true}], "named": [{"a": 1, "name": "ECE"}]});
     let t = html::json_tables(&v, 0);
     assert!(t.contains("<th>a</th>") && t.contains("<th>x</th><th>y</th><th>z</th>") && t.contains("<td>true</td>"), "{t}");
+    assert!(t.contains("<th>name</th><th>a</th>"), "the name column first: {t}");
 }
