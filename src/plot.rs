@@ -840,6 +840,8 @@ impl Figure for CompareFigure<'_> {
         }
         let p = phases.len().max(1) as f64;
         let width = 0.8 / p;
+        // Values to 0.1 on a wide axis (a change in %), to 0.01 on a narrow one (l/100 km).
+        let decimals = if span < 20.0 { 2 } else { 1 };
         for (k, phase) in phases.iter().enumerate() {
             let color = series_color(k);
             let mut bars = Vec::new();
@@ -849,7 +851,7 @@ impl Figure for CompareFigure<'_> {
                 let x0 = i as f64 + 0.1 + k as f64 * width;
                 bars.push(Rectangle::new([(x0, 0.0), (x0 + width * 0.92, row.value)], color.filled()));
                 let y = if row.value >= 0.0 { row.value + 0.035 * span } else { row.value - 0.01 * span };
-                texts.push(Text::new(format!("{:.1}", row.value), (x0, y), (FONT_FAMILY, 12).into_font()));
+                texts.push(Text::new(format!("{:.*}", decimals, row.value), (x0, y), (FONT_FAMILY, 12).into_font()));
             }
             chart
                 .draw_series(bars)
