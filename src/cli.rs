@@ -104,6 +104,9 @@ struct CompareArgs {
     /// Error-controlled steps instead of the default fixed step 0.01 s.
     #[arg(long, conflicts_with = "step")]
     adaptive: bool,
+    /// Do not write `DIR/compare.html` (the table and the Fig. 8.3-style bars).
+    #[arg(long)]
+    no_html: bool,
     /// How each model is run; default cycle `nedc` and `--step 0.01` (the vehicle models'
     /// settings) unless given.
     #[command(flatten)]
@@ -137,6 +140,10 @@ struct SimulateArgs {
     /// -0.1, -0.05, +0.05, +0.1).
     #[arg(long, value_name = "SOC,SOC,...", requires = "r101", value_delimiter = ',')]
     r101_levels: Option<Vec<f64>>,
+    /// Do not write the HTML page of the run (`DIR/<model>.html`: the report's tables and the
+    /// figures: speed and SOC, engine operating points over the BSFC map, energy flows).
+    #[arg(long)]
+    no_html: bool,
 }
 
 /// How to run a simulation: shared by `simulate` and the `// simulate:` line of test models.
@@ -354,6 +361,14 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
     }
     print!("{}", crate::report::render(&s.report));
     println!("wrote {}, {} and {}", report.csv.display(), report.summary.display(), report.report_csv.display());
+    if !args.no_html {
+        let opts = page_options(cycle.as_ref(), &options.library_paths);
+        match crate::html::write_run_page_with(&args.out, &s.model, &opts) {
+            Ok(page) => println!("wrote {} ({} figures)", page.html.display(), page.figures.len()),
+            // The results are written; a page that cannot be drawn is a warning, not a failure.
+            Err(e) => eprintln!("warning: no HTML page: {e}"),
+        }
+    }
     if args.r101 {
         let default = problem.known_values().iter().find(|(n, _)| n == "soc_start").map(|(_, v)| *v).unwrap_or(0.5);
         let levels = args.r101_levels.clone().unwrap_or_else(|| crate::compare::r101_levels(default));
@@ -440,6 +455,13 @@ fn compare(args: &CompareArgs) -> ExitCode {
         eprintln!("error: {e}");
         return ExitCode::from(EXIT_MODEL_ERROR);
     }
+    if !args.no_html {
+        let libraries = files.first().map(|f| crate::library_paths(f, &args.libs)).unwrap_or_default();
+        match crate::html::write_compare_page_with(&args.out, &page_options(None, &libraries)) {
+            Ok(page) => println!("wrote {}", page.html.display()),
+            Err(e) => eprintln!("warning: no HTML page: {e}"),
+        }
+    }
     println!(
         "wrote {} and {} ({} models, {:.1} s)",
         args.out.join("compare.csv").display(),
@@ -456,6 +478,19 @@ fn compare(args: &CompareArgs) -> ExitCode {
         return ExitCode::from(EXIT_MODEL_ERROR);
     }
     ExitCode::SUCCESS
+}
+
+/// Inputs of the HTML pages from the model's libraries: the engine maps of `Engine/data/` and
+/// the `cycles/` folder of the first library that has them, and the run's drive-cycle phases.
+fn page_options(cycle: Option<&crate::cycles::DriveCycle>, libraries: &[PathBuf]) -> crate::html::PageOptions {
+    let find = |relative: &str| libraries.iter().map(|l| l.join(relative)).find(|p| p.exists());
+    crate::html::PageOptions {
+        fuel_map: find("Engine/data/fuel_map.csv"),
+        full_load: find("Engine/data/full_load_torque.csv"),
+        phases: cycle.map(|c| c.phases.clone()),
+        cycles_dir: find("cycles"),
+        png: true,
+    }
 }
 
 fn check(args: &ModelArgs) -> ExitCode {
