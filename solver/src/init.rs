@@ -16,7 +16,7 @@ const MIN_DAMPING: f64 = 1.0 / 1024.0;
 const TOLERANCE: f64 = 1e-3;
 
 /// Simplified-Newton iterations with a held matrix before a fresh one is made.
-const MAX_HELD_ITERATIONS: usize = 4;
+const MAX_HELD_ITERATIONS: usize = 10;
 /// Largest contraction of the held-matrix corrections accepted per iteration.
 const MAX_HELD_RATE: f64 = 0.5;
 

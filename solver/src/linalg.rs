@@ -7,13 +7,14 @@ use crate::problem::{DaeProblem, FiniteDifferences};
 use crate::solution::Stats;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::lu::partial_pivoting::{factor, solve};
-use faer::perm::PermRef;
 use faer::{Mat, MatMut, Par};
 
 /// `A = Pᵀ L U`, factored in place.
 pub(crate) struct DenseLu {
     a: Mat<f64>,
     col_max: Vec<f64>,
+    /// The permuted right-hand side during [`solve`](Self::solve).
+    x: Vec<f64>,
     perm: Vec<usize>,
     perm_inv: Vec<usize>,
     stack: MemBuffer,
@@ -28,6 +29,7 @@ impl DenseLu {
         Self {
             a: Mat::zeros(n, n),
             col_max: vec![0.0; n],
+            x: vec![0.0; n],
             perm: (0..n).collect(),
             perm_inv: (0..n).collect(),
             stack: MemBuffer::new(req),
@@ -77,8 +79,44 @@ impl DenseLu {
         Ok(())
     }
 
-    /// Overwrites `rhs` with `A⁻¹ rhs` using the last successful factorization.
+    /// Overwrites `rhs` with `A⁻¹ rhs` using the last successful factorization:
+    /// `rhs ← P rhs`, then forward and back substitution by columns. Plain
+    /// loops over the column-major factors: for one right-hand side at the
+    /// sizes of vehicle models (n ≈ 100) they are several times faster than
+    /// faer's blocked triangular solves, which the solver calls most often.
     pub(crate) fn solve(&mut self, rhs: &mut [f64]) {
+        let n = rhs.len();
+        debug_assert_eq!(n, self.a.nrows());
+        let x = &mut self.x[..n];
+        for (xi, &p) in x.iter_mut().zip(&self.perm) {
+            *xi = rhs[p];
+        }
+        for j in 0..n {
+            let xj = x[j];
+            if xj != 0.0 {
+                let column = &self.a.col_as_slice(j)[j + 1..n];
+                for (xi, l) in x[j + 1..].iter_mut().zip(column) {
+                    *xi -= l * xj;
+                }
+            }
+        }
+        for j in (0..n).rev() {
+            let column = self.a.col_as_slice(j);
+            x[j] /= column[j];
+            let xj = x[j];
+            if xj != 0.0 {
+                for (xi, u) in x[..j].iter_mut().zip(&column[..j]) {
+                    *xi -= u * xj;
+                }
+            }
+        }
+        rhs.copy_from_slice(x);
+    }
+
+    /// [`solve`](Self::solve) by faer's triangular solves (the reference in tests).
+    #[cfg(test)]
+    fn solve_with_faer(&mut self, rhs: &mut [f64]) {
+        use faer::perm::PermRef;
         let n = rhs.len();
         let perm = PermRef::new_checked(&self.perm, &self.perm_inv, n);
         solve::solve_in_place(
@@ -232,5 +270,33 @@ mod tests {
             a[(1, 1)] = 2e-3;
         }
         assert_eq!(lu.factor(), Err((FailureKind::SingularJacobian, 1)));
+    }
+
+    #[test]
+    fn substitution_agrees_with_faer_on_a_pivoting_matrix() {
+        // A pseudo-random 37 x 37 matrix with small diagonal entries, so rows are swapped.
+        let n = 37;
+        let mut seed = 12345u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let mut lu = DenseLu::new(n);
+        {
+            let mut a = lu.matrix_mut();
+            for j in 0..n {
+                for i in 0..n {
+                    a[(i, j)] = if i == j { 1e-3 * next() } else { next() };
+                }
+            }
+        }
+        lu.factor().unwrap();
+        let b: Vec<f64> = (0..n).map(|_| next()).collect();
+        let (mut ours, mut faer) = (b.clone(), b.clone());
+        lu.solve(&mut ours);
+        lu.solve_with_faer(&mut faer);
+        for (x, y) in ours.iter().zip(&faer) {
+            assert!((x - y).abs() <= 1e-12 * (1.0 + y.abs()), "{x} vs {y}");
+        }
     }
 }
