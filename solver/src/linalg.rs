@@ -15,6 +15,13 @@ pub(crate) struct DenseLu {
     col_max: Vec<f64>,
     /// The permuted right-hand side during [`solve`](Self::solve).
     x: Vec<f64>,
+    /// The nonzeros of the factors by column (compressed after each factorization: the
+    /// iteration matrices of vehicle models keep most of their sparsity in `L` and `U`, and
+    /// the substitutions then skip the zeros): strictly lower `L`, strictly upper `U`, and the
+    /// diagonal of `U`.
+    lower: CompressedColumns,
+    upper: CompressedColumns,
+    diagonal: Vec<f64>,
     perm: Vec<usize>,
     perm_inv: Vec<usize>,
     stack: MemBuffer,
@@ -30,6 +37,9 @@ impl DenseLu {
             a: Mat::zeros(n, n),
             col_max: vec![0.0; n],
             x: vec![0.0; n],
+            lower: CompressedColumns::with_capacity(n),
+            upper: CompressedColumns::with_capacity(n),
+            diagonal: vec![0.0; n],
             perm: (0..n).collect(),
             perm_inv: (0..n).collect(),
             stack: MemBuffer::new(req),
@@ -76,14 +86,23 @@ impl DenseLu {
                 return Err((FailureKind::SingularJacobian, j));
             }
         }
+        self.lower.clear();
+        self.upper.clear();
+        for j in 0..n {
+            let column = self.a.col_as_slice(j);
+            self.upper.push_column(&column[..j], 0);
+            self.diagonal[j] = column[j];
+            self.lower.push_column(&column[j + 1..], j + 1);
+        }
         Ok(())
     }
 
     /// Overwrites `rhs` with `A⁻¹ rhs` using the last successful factorization:
-    /// `rhs ← P rhs`, then forward and back substitution by columns. Plain
-    /// loops over the column-major factors: for one right-hand side at the
-    /// sizes of vehicle models (n ≈ 100) they are several times faster than
-    /// faer's blocked triangular solves, which the solver calls most often.
+    /// `rhs ← P rhs`, then forward and back substitution by columns over the
+    /// factors' nonzeros. For one right-hand side at the sizes of vehicle
+    /// models (n ≈ 100, a few nonzeros per column) this is many times faster
+    /// than faer's dense blocked triangular solves, and the solver calls it
+    /// more than anything else.
     pub(crate) fn solve(&mut self, rhs: &mut [f64]) {
         let n = rhs.len();
         debug_assert_eq!(n, self.a.nrows());
@@ -94,19 +113,17 @@ impl DenseLu {
         for j in 0..n {
             let xj = x[j];
             if xj != 0.0 {
-                let column = &self.a.col_as_slice(j)[j + 1..n];
-                for (xi, l) in x[j + 1..].iter_mut().zip(column) {
-                    *xi -= l * xj;
+                for (&i, l) in self.lower.column(j) {
+                    x[i as usize] -= l * xj;
                 }
             }
         }
         for j in (0..n).rev() {
-            let column = self.a.col_as_slice(j);
-            x[j] /= column[j];
+            x[j] /= self.diagonal[j];
             let xj = x[j];
             if xj != 0.0 {
-                for (xi, u) in x[..j].iter_mut().zip(&column[..j]) {
-                    *xi -= u * xj;
+                for (&i, u) in self.upper.column(j) {
+                    x[i as usize] -= u * xj;
                 }
             }
         }
@@ -127,6 +144,45 @@ impl DenseLu {
             Par::Seq,
             MemStack::new(&mut self.stack),
         );
+    }
+}
+
+/// Nonzero entries of a matrix by column: row indices and values.
+struct CompressedColumns {
+    start: Vec<usize>,
+    rows: Vec<u32>,
+    values: Vec<f64>,
+}
+
+impl CompressedColumns {
+    /// Room for a dense strictly triangular `n x n` factor, so that compressing never
+    /// allocates during a simulation.
+    fn with_capacity(n: usize) -> Self {
+        let entries = n * n.saturating_sub(1) / 2;
+        CompressedColumns { start: Vec::with_capacity(n + 1), rows: Vec::with_capacity(entries), values: Vec::with_capacity(entries) }
+    }
+
+    fn clear(&mut self) {
+        self.start.clear();
+        self.start.push(0);
+        self.rows.clear();
+        self.values.clear();
+    }
+
+    /// Appends the nonzeros of a column from `entries`, whose first element is row `first_row`.
+    fn push_column(&mut self, entries: &[f64], first_row: usize) {
+        for (k, &v) in entries.iter().enumerate() {
+            if v != 0.0 {
+                self.rows.push((first_row + k) as u32);
+                self.values.push(v);
+            }
+        }
+        self.start.push(self.rows.len());
+    }
+
+    fn column(&self, j: usize) -> impl Iterator<Item = (&u32, &f64)> {
+        let range = self.start[j]..self.start[j + 1];
+        self.rows[range.clone()].iter().zip(&self.values[range])
     }
 }
 
