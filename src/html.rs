@@ -467,6 +467,21 @@ fn phases_from_csv(cols: &Columns) -> Option<Vec<Phase>> {
         .filter(|p| !p.is_empty())
 }
 
+/// The figures section of a page and the list of figures left out.
+fn push_figures(body: &mut String, figs: &str, skipped: &[String]) {
+    if !figs.is_empty() {
+        body.push_str("<h2>Figures</h2>\n");
+        body.push_str(figs);
+    }
+    if !skipped.is_empty() {
+        body.push_str("<h2>Not shown</h2>\n<ul>\n");
+        for s in skipped {
+            let _ = writeln!(body, "<li>{}</li>", escape(s));
+        }
+        body.push_str("</ul>\n");
+    }
+}
+
 /// The page of one run: reads `out_dir/<model>.summary.json` (and the CSV files when present),
 /// draws the figures the data allow and writes `out_dir/<model>.html`. Engine maps and cycles
 /// from [`PageOptions::discover`].
@@ -592,17 +607,7 @@ pub fn write_run_page_with(out_dir: &Path, model: &str, opts: &PageOptions) -> R
         let title = format!("{model}: energy flows at the primary AMT shaft [kJ]");
         figs.push_str(&figure(out_dir, &format!("{model}.energy"), "Energy flows at the primary AMT shaft (Fig. 2.4.4, 4.4.1.4 positions)", opts.png, &mut page, &|p| plot::energy_bars(&bars, &title, p)));
     }
-    if !figs.is_empty() {
-        body.push_str("<h2>Figures</h2>\n");
-        body.push_str(&figs);
-    }
-    if !page.skipped.is_empty() {
-        body.push_str("<h2>Not shown</h2>\n<ul>\n");
-        for s in &page.skipped {
-            let _ = writeln!(body, "<li>{}</li>", escape(s));
-        }
-        body.push_str("</ul>\n");
-    }
+    push_figures(&mut body, &figs, &page.skipped);
     if !values.is_empty() {
         let _ = writeln!(body, "<h2>All final values</h2>\n<details><summary>{} variables</summary>\n<table>", values.len());
         for (k, v) in &values {
@@ -696,17 +701,7 @@ pub fn write_compare_page_with(out_dir: &Path, opts: &PageOptions) -> Result<Pag
             plot::comparison_bars(&fe, "Fuel economy", "fuel economy [l/100 km]", p)
         }));
     }
-    if !figs.is_empty() {
-        body.push_str("<h2>Figures</h2>\n");
-        body.push_str(&figs);
-    }
-    if !page.skipped.is_empty() {
-        body.push_str("<h2>Not shown</h2>\n<ul>\n");
-        for s in &page.skipped {
-            let _ = writeln!(body, "<li>{}</li>", escape(s));
-        }
-        body.push_str("</ul>\n");
-    }
+    push_figures(&mut body, &figs, &page.skipped);
     write_page(&page.html, &document("Hyb comparison", &body))?;
     Ok(page)
 }

@@ -165,6 +165,18 @@ fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
+/// The series labels of a chart in its upper right corner, on a light box (every figure's legend).
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(chart: &mut ChartContext<'a, DB, CT>) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT_FAMILY, 14))
+        .draw()
+        .map_err(err)
+}
+
 /// Finite (min, max) of the values, or None.
 fn finite_range<'a>(values: impl IntoIterator<Item = &'a f64>) -> Option<(f64, f64)> {
     values.into_iter().filter(|v| v.is_finite()).fold(None, |acc, &v| match acc {
@@ -324,14 +336,7 @@ impl Figure for SpeedSoc {
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             }
             self.draw_phases(&mut chart, (0.0, y1), true)?;
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FONT_FAMILY, 14))
-                .draw()
-                .map_err(err)?;
+            draw_legend(&mut chart)?;
         }
         if let (Some(area), Some(soc)) = (bottom, &self.soc) {
             let (lo, hi) = finite_range(soc.iter()).map(|(a, b)| (a * 100.0, b * 100.0)).unwrap_or((0.0, 100.0));
@@ -358,14 +363,7 @@ impl Figure for SpeedSoc {
                 .label(LABEL_SOC)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             self.draw_phases(&mut chart, (lo, hi), false)?;
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FONT_FAMILY, 14))
-                .draw()
-                .map_err(err)?;
+            draw_legend(&mut chart)?;
         }
         Ok(())
     }
@@ -672,14 +670,7 @@ impl Figure for EngineFigure<'_> {
                 .label(format!("{LABEL_OPERATING}, largest {s_max:.0} s"))
                 .legend(move |(x, y)| Circle::new((x + 10, y), 6, fill.filled()));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT_FAMILY, 14))
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart)?;
         Ok(())
     }
 }
@@ -860,14 +851,7 @@ impl Figure for CompareFigure<'_> {
                 .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], color.filled()));
             chart.draw_series(texts).map_err(err)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT_FAMILY, 14))
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart)?;
         Ok(())
     }
 }
