@@ -286,7 +286,11 @@ impl From<&Stats> for StatsSummary {
 /// Parses `name=value`.
 pub fn parse_override(text: &str) -> Result<ParameterOverride, String> {
     let (name, value) = text.split_once('=').ok_or_else(|| format!("`{text}`: expected name=value"))?;
-    let value: f64 = value.trim().parse().map_err(|_| format!("`{text}`: `{}` is not a number", value.trim()))?;
+    let value: f64 = match value.trim() {
+        "true" => 1.0,
+        "false" => 0.0,
+        v => v.parse().map_err(|_| format!("`{text}`: `{v}` is not a number, `true` or `false`"))?,
+    };
     Ok(ParameterOverride { name: name.trim().to_string(), value })
 }
 

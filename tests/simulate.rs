@@ -294,3 +294,30 @@ fn an_initial_equation_no_free_state_affects_names_the_state() {
     assert!(stderr.contains("singular iteration matrix at t = 0e0"), "{stderr}");
     assert!(stderr.contains("at `x`"), "{stderr}");
 }
+
+#[test]
+fn set_takes_true_and_false_for_boolean_parameters_and_checks_the_type() {
+    let out = out_dir("boolean_parameter");
+    let o = out.to_str().unwrap();
+    let (code, _, stderr) = hybc(&["simulate", "tests/sim/boolean_parameter.hyb", "--stop", "0.1", "--set", "fast=true", "--out", o]);
+    assert_eq!(code, 0, "{stderr}");
+    // Closed form x(0.1) = exp(-10 * 0.1) = 0.367879; backward Euler at rtol 1e-6 within 1e-3.
+    let x = summary(&out.join("BooleanParameter.summary.json"))["final_values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|v| v["name"] == "x")
+        .unwrap()["value"]
+        .as_f64()
+        .unwrap();
+    assert!(relative_error(x, (-1.0f64).exp()) < 1e-3, "x(0.1) = {x}");
+    let (code, _, stderr) = hybc(&["simulate", "tests/sim/boolean_parameter.hyb", "--set", "fast=2", "--out", o]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("`fast` takes true or false (1 or 0), not 2"), "{stderr}");
+    let (code, _, stderr) = hybc(&["simulate", "tests/sim/boolean_parameter.hyb", "--set", "n=1.5", "--out", o]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("`n` takes a whole number, not 1.5"), "{stderr}");
+    let (code, _, stderr) = hybc(&["simulate", "tests/sim/boolean_parameter.hyb", "--set", "fast=yes", "--out", o]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("is not a number, `true` or `false`"), "{stderr}");
+}

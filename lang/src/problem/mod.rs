@@ -338,7 +338,22 @@ fn known_values(model: &FlatModel, overrides: &[ParameterOverride]) -> Result<BT
     let mut errors = Vec::new();
     for o in overrides {
         match model.var_by_name(&o.name) {
-            Some(v) if model.var(v).kind == VarKind::Parameter => env.set(Quantity::new(v, 0), o.value),
+            Some(v) if model.var(v).kind == VarKind::Parameter => {
+                let var = model.var(v);
+                let fits = match var.ty {
+                    crate::flat::ScalarType::Real => true,
+                    crate::flat::ScalarType::Integer => o.value.fract() == 0.0,
+                    crate::flat::ScalarType::Boolean => o.value == 0.0 || o.value == 1.0,
+                };
+                if fits {
+                    env.set(Quantity::new(v, 0), o.value);
+                } else {
+                    let expected = if var.ty == crate::flat::ScalarType::Boolean { "true or false (1 or 0)" } else { "a whole number" };
+                    errors.push(
+                        Diagnostic::error(ErrorCode::InvalidModifier, format!("`{}` takes {expected}, not {}", o.name, o.value)).at(var.span, "declared here"),
+                    );
+                }
+            }
             Some(v) => errors.push(
                 Diagnostic::error(ErrorCode::InvalidModifier, format!("`{}` is not a parameter; only parameters can be set", o.name))
                     .at(model.var(v).span, "declared here"),
