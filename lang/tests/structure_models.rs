@@ -501,6 +501,60 @@ fn constraint_through_a_user_function_cannot_be_differentiated() {
     assert!(errors[0].labels[0].message.contains("higher-index"));
 }
 
+/// `y = shape(x)` with `shape(x) = t + x`, `t := x * x` (straight-line algorithm body), between
+/// two integrators `x' = f`, `y' = 1 - f`: index 2. Index reduction differentiates the link
+/// through the inlined body, `y' = (2 x + 1) x'`, so `f = 1 / (2 x + 2)` (closed form).
+#[test]
+fn index_reduction_differentiates_through_a_straight_line_user_function() {
+    use hyb_lang::flat::{Expr, FunctionId, Local, ScalarType, Statement, Target};
+    use hyb_lang::source::{FileId, Span};
+    let span = Span::new(FileId(0), 0, 1);
+    let local = |name: &str| Local { name: name.into(), ty: ScalarType::Real, unit: None, span };
+    let l = |i: u32| Expr::Local(hyb_lang::flat::LocalId(i));
+    let mut b = ModelBuilder::new("Inlined");
+    let x = b.var("x");
+    let y = b.var("y");
+    let f = b.var("f");
+    b.start(&x, 1.0, true);
+    b.model.functions.push(hyb_lang::flat::Function {
+        name: "Lib.shape".into(),
+        n_inputs: 1,
+        n_outputs: 1,
+        locals: vec![local("x"), local("y"), local("t")],
+        body: vec![
+            Statement::Assign { target: Target::Local(hyb_lang::flat::LocalId(2)), value: Expr::binary(hyb_lang::flat::BinaryOp::Mul, l(0), l(0)), span },
+            Statement::Assign { target: Target::Local(hyb_lang::flat::LocalId(1)), value: Expr::binary(hyb_lang::flat::BinaryOp::Add, l(2), l(0)), span },
+        ],
+        span,
+    });
+    b.eq(x.der(), f.clone());
+    b.eq(y.der(), c(1.0) - f.clone());
+    b.eq_in("link", y.clone(), Ex(Expr::Call(FunctionId(0), vec![x.0.clone()])));
+    let m = b.build();
+    let s = analyze(&m).unwrap_or_else(|e| panic!("{}", diagnostic_summary(&e[0])));
+    assert_eq!(s.states.len(), 1, "one state after index reduction");
+    // The compiled residual (the reference evaluator has no user functions) vanishes at the
+    // closed-form point x = 1, y = 2, f = 1/4, der(y) = 3/4, and not at another f.
+    let mut p = hyb_lang::problem::CompiledProblem::new(&m, &s, &[]).expect("compiled");
+    let value = |name: &str, f: f64| match name {
+        "x" => 1.0,
+        "y" => 2.0,
+        "f" => f,
+        "der(y)" => 1.0 - f,
+        other => panic!("unexpected unknown {other}"),
+    };
+    let residual = |p: &mut hyb_lang::problem::CompiledProblem, f: f64| {
+        let z: Vec<f64> = p.z_names().iter().map(|n| value(n, f)).collect();
+        let mut zp = vec![0.0; z.len()];
+        zp[0] = f; // x' = f
+        let mut res = vec![f64::NAN; z.len()];
+        p.residual(0.0, &z, &zp, &mut res);
+        res.iter().fold(0.0f64, |a, r| a.max(r.abs()))
+    };
+    assert!(residual(&mut p, 0.25) < 1e-12, "residual {}", residual(&mut p, 0.25));
+    assert!(residual(&mut p, 0.3) > 1e-3);
+}
+
 #[test]
 fn reports_of_reference_models() {
     insta::assert_snapshot!("pendulum", describe(&analyzed(&pendulum(false)), &pendulum(false)));

@@ -16,7 +16,7 @@
 //! differentiated (`flat::Expr` needs no new variant for it).
 
 use super::expr::{add, builtin, div, if_then_else, mul, neg, pow, sub};
-use crate::flat::{BinaryOp, Builtin, Expr, FlatModel, FunctionId, ScalarType, TableId, VarId, VarKind};
+use crate::flat::{BinaryOp, Builtin, Expr, FlatModel, FunctionId, ScalarType, Statement, TableId, Target, VarId, VarKind};
 use serde::Serialize;
 
 /// A variable or one of its time derivatives: `order` 0 is the variable itself.
@@ -66,7 +66,8 @@ pub struct DerivedSymbols {
 /// Why an expression could not be differentiated.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub enum DiffError {
-    /// Derivatives of user functions are not supported yet.
+    /// A user function whose body cannot be inlined (branches, loops, or an unassigned output);
+    /// straight-line bodies are differentiated through.
     UserFunction(FunctionId),
     /// A local of an algorithm or function outside its body.
     Local,
@@ -75,7 +76,7 @@ pub enum DiffError {
 impl std::fmt::Display for DiffError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            DiffError::UserFunction(id) => write!(f, "cannot differentiate a call of user function {id}"),
+            DiffError::UserFunction(id) => write!(f, "cannot differentiate a call of user function {id}: only bodies of straight-line assignments are differentiated through"),
             DiffError::Local => f.write_str("cannot differentiate a local variable outside its algorithm"),
         }
     }
@@ -221,6 +222,38 @@ pub fn partial_derivative(e: &Expr, q: Quantity, symbols: &mut DerivedSymbols) -
     derive(e, Wrt::Quantity(q), symbols)
 }
 
+/// The value of a call of user function `f` whose body is straight-line assignments to its
+/// locals (an expression function `output y = ...`, or an algorithm without branches or loops),
+/// with the arguments put in for the inputs: index reduction differentiates this in place of the
+/// call. `None` for a body with control flow, or one that leaves its first output unassigned.
+fn inline_call(model: &FlatModel, f: FunctionId, args: &[Expr]) -> Option<Expr> {
+    let function = model.functions.get(f.index())?;
+    if args.len() != function.n_inputs {
+        return None;
+    }
+    let mut values: Vec<Option<Expr>> = vec![None; function.locals.len().max(function.n_inputs + 1)];
+    for (value, arg) in values.iter_mut().zip(args) {
+        *value = Some(arg.clone());
+    }
+    for statement in &function.body {
+        let Statement::Assign { target: Target::Local(l), value, .. } = statement else { return None };
+        let mut unassigned = false;
+        let inlined = super::expr::rewrite(value, &mut |x| match x {
+            Expr::Local(k) => {
+                let known = values.get(k.index()).cloned().flatten();
+                unassigned |= known.is_none();
+                Some(known.unwrap_or(Expr::Const(f64::NAN)))
+            }
+            _ => None,
+        });
+        if unassigned {
+            return None;
+        }
+        *values.get_mut(l.index())? = Some(inlined);
+    }
+    values.get(function.n_inputs).cloned().flatten()
+}
+
 fn derive(e: &Expr, wrt: Wrt, s: &mut DerivedSymbols) -> Result<Expr, DiffError> {
     use BinaryOp::*;
     let d = |x: &Expr, s: &mut DerivedSymbols| derive(x, wrt, s);
@@ -281,7 +314,13 @@ fn derive(e: &Expr, wrt: Wrt, s: &mut DerivedSymbols) -> Result<Expr, DiffError>
         },
         Expr::If(c, a, b) => if_then_else((**c).clone(), d(a, s)?, d(b, s)?),
         Expr::Builtin(f, args) => derive_builtin(*f, args, wrt, s)?,
-        Expr::Call(f, _) => return Err(DiffError::UserFunction(*f)),
+        Expr::Call(f, args) => match wrt {
+            Wrt::Time(model) => match inline_call(model, *f, args) {
+                Some(value) => d(&value, s)?,
+                None => return Err(DiffError::UserFunction(*f)),
+            },
+            Wrt::Quantity(_) => return Err(DiffError::UserFunction(*f)),
+        },
         Expr::Table(t, args) => {
             let mut sum = Expr::Const(0.0);
             for (k, arg) in args.iter().enumerate() {

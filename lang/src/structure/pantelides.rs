@@ -94,7 +94,7 @@ pub fn reduce_index(
                         if let Some(span) = span {
                             diag = diag.at(span, "this equation is part of a higher-index subsystem");
                         }
-                        return Err(vec![diag.help("write the function's derivative inline, or avoid the constraint between states")]);
+                        return Err(vec![diag.help("functions with straight-line bodies are differentiated through; write this one without branches or loops, or its derivative inline, or avoid the constraint between states")]);
                     }
                 };
                 let new = SysEquation { lhs, rhs, source: EquationSource::Derivative(l), flat: eq.flat, order: eq.order + 1 };
