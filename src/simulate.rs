@@ -136,6 +136,17 @@ impl CompiledDae<'_> {
     fn padded(&self) -> bool {
         self.problem.is_empty()
     }
+
+    /// `jac ← dense` (column-major `n x n`); true, for chaining.
+    fn copy_dense(&self, mut jac: faer::MatMut<'_, f64>) -> bool {
+        let n = self.problem.len();
+        for (j, column) in self.dense.chunks_exact(n).enumerate() {
+            for (i, &x) in column.iter().enumerate() {
+                jac[(i, j)] = x;
+            }
+        }
+        true
+    }
 }
 
 impl DaeProblem for CompiledDae<'_> {
@@ -163,20 +174,19 @@ impl DaeProblem for CompiledDae<'_> {
     }
 
     fn jacobian(&mut self, t: f64, z: &[f64], zp: &[f64], cj: f64, mut jac: faer::MatMut<'_, f64>) -> bool {
-        let n = self.problem.len();
         if self.padded() {
             jac[(0, 0)] = cj;
             return true;
         }
-        if !self.problem.jacobian(t, z, zp, cj, &mut self.dense) {
-            return false;
-        }
-        for j in 0..n {
-            for i in 0..n {
-                jac[(i, j)] = self.dense[j * n + i];
-            }
-        }
-        true
+        self.problem.jacobian(t, z, zp, cj, &mut self.dense) && self.copy_dense(jac)
+    }
+
+    fn initialization_jacobian(&mut self, t: f64, z: &[f64], zp: &[f64], jac: faer::MatMut<'_, f64>) -> bool {
+        !self.padded() && self.problem.initialization_jacobian(t, z, zp, &mut self.dense) && self.copy_dense(jac)
+    }
+
+    fn jacobian_pattern(&self) -> Option<Vec<Vec<usize>>> {
+        (!self.padded()).then(|| self.problem.jacobian_pattern())
     }
 
     fn n_initial_equations(&self) -> usize {

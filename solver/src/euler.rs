@@ -13,6 +13,17 @@ use crate::solution::Stats;
 
 /// Newton tolerance in the weighted norm: a third of the error test's.
 const EPS_NEWTON: f64 = 0.33;
+/// A fixed-step Newton solve that needs this many iterations marks the
+/// iteration matrix as stale: it is remade before the next attempt, once it
+/// has served [`MIN_MATRIX_AGE`] steps (with error control, step-size changes
+/// remake it often enough, and an early remake upset the step-size sequence
+/// of a shifting driveline into underflow). Without it a matrix made in one operating point
+/// (a sample event every 10 ms moves the point a little each time) was kept
+/// for thousands of steps at a contraction of ~0.2, five iterations a step.
+const SLOW_NEWTON_ITERATIONS: usize = 3;
+/// Steps a matrix serves before slow convergence may replace it: a bound on
+/// the cost of remaking it where even a fresh matrix converges slowly.
+const MIN_MATRIX_AGE: usize = 10;
 /// Convergence-rate factor `ρ/(1−ρ)` assumed for a fresh matrix.
 const UNKNOWN_RATE: f64 = 20.0;
 
@@ -135,6 +146,9 @@ pub struct BackwardEuler<'p, P: HybridProblem + ?Sized> {
     init: Initializer,
     /// `cj` of the factored matrix; `None` when no valid factorization.
     cj_matrix: Option<f64>,
+    /// `stats.steps` when the matrix was made, and whether the last solve converged slowly.
+    matrix_step: usize,
+    slow_convergence: bool,
     /// `ρ/(1−ρ)` of the last Newton iteration.
     rate: f64,
     z_new: Vec<f64>,
@@ -197,6 +211,8 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             cj_spare: None,
             init: Initializer::new(n),
             cj_matrix: None,
+            matrix_step: 0,
+            slow_convergence: false,
             rate: UNKNOWN_RATE,
             z_new: v(),
             zp_new: v(),
@@ -523,7 +539,11 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
         self.options.weights(&self.z, &mut self.w);
         let stale = |cj_matrix: f64| !(0.6..=1.67).contains(&(cj / cj_matrix));
         let mut fresh = false;
-        if self.cj_matrix.is_none_or(stale) {
+        let fixed = matches!(self.options.step, StepControl::Fixed { .. });
+        if fixed && self.slow_convergence && self.stats.steps >= self.matrix_step + MIN_MATRIX_AGE {
+            self.refresh(t_new, cj)?;
+            fresh = true;
+        } else if self.cj_matrix.is_none_or(stale) {
             // The matrix of the step size before a short step (to an event) serves again after it.
             std::mem::swap(&mut self.linear, &mut self.linear_spare);
             std::mem::swap(&mut self.cj_matrix, &mut self.cj_spare);
@@ -579,6 +599,8 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             &mut self.stats,
         )?;
         self.cj_matrix = Some(cj);
+        self.matrix_step = self.stats.steps;
+        self.slow_convergence = false;
         Ok(())
     }
 
@@ -649,6 +671,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
                 self.rate = rho / (1.0 - rho);
             }
             if self.rate * norm <= EPS_NEWTON {
+                self.slow_convergence = m + 1 >= SLOW_NEWTON_ITERATIONS;
                 self.set_rates(cj);
                 return Ok(());
             }

@@ -15,10 +15,22 @@ const MIN_DAMPING: f64 = 1.0 / 1024.0;
 /// integrator's Newton tolerance so the first step starts consistent.
 const TOLERANCE: f64 = 1e-3;
 
+/// Estimated error (weighted norm) at which the held-matrix iteration stops:
+/// a tenth of the integrator's Newton tolerance, so a restart is as consistent
+/// as any step the integrator accepts (re-initializations after the sample
+/// events of a controller took 3-5 iterations to reach [`TOLERANCE`]).
+const ESTIMATED_TOLERANCE: f64 = 0.01;
+
 /// Simplified-Newton iterations with a held matrix before a fresh one is made.
 const MAX_HELD_ITERATIONS: usize = 10;
 /// Largest contraction of the held-matrix corrections accepted per iteration.
 const MAX_HELD_RATE: f64 = 0.5;
+/// A held-matrix solve of this many iterations remakes the matrix at its
+/// solution, once the matrix has served [`MIN_HELD_AGE`] solves: a matrix made
+/// in another operating point converges, but at ~0.1-0.2 a step (8 iterations
+/// per sample event in the pneumatic hybrid, where a fresh one takes 2).
+const SLOW_HELD_ITERATIONS: usize = 3;
+const MIN_HELD_AGE: usize = 10;
 
 /// Newton iterations on the initial equations, and the smallest damping.
 const MAX_INITIAL_ITERATIONS: usize = 30;
@@ -34,8 +46,10 @@ const MIN_HOMOTOPY_STEP: f64 = 1.0 / 4096.0;
 /// the matrix) and leaves the integrator's iteration matrix untouched.
 pub(crate) struct Initializer {
     linear: LinearSystem,
-    /// Whether `linear` holds a factorization from an earlier solve.
+    /// Whether `linear` holds a factorization from an earlier solve, and how
+    /// many held-matrix solves it served.
     held: bool,
+    held_age: usize,
     res: Vec<f64>,
     delta: Vec<f64>,
     u: Vec<f64>,
@@ -56,6 +70,7 @@ impl Initializer {
         Self {
             linear: LinearSystem::new(n),
             held: false,
+            held_age: 0,
             res: v(),
             delta: v(),
             u: v(),
@@ -103,8 +118,17 @@ impl Initializer {
             component: Some(component),
         };
         zp[ns..].fill(0.0);
-        if self.held && self.solve_with_held_matrix(problem, t, z, zp, options, stats) {
-            return Ok(());
+        if self.held {
+            if let Some(iterations) = self.solve_with_held_matrix(problem, t, z, zp, options, stats) {
+                self.held_age += 1;
+                if iterations >= SLOW_HELD_ITERATIONS && self.held_age >= MIN_HELD_AGE {
+                    // A singular matrix here only means the next solve starts by damped Newton.
+                    let remade = residual_norm(problem, t, z, zp, &mut self.res, stats).is_ok()
+                        && self.make_matrix(problem, t, z, zp, options, stats).is_ok();
+                    self.held = remade;
+                }
+                return Ok(());
+            }
         }
         self.held = false;
         self.z_path.copy_from_slice(z);
@@ -164,45 +188,26 @@ impl Initializer {
         stats: &mut Stats,
     ) -> Result<(), (FailureKind, usize)> {
         let ns = problem.dims().n_states;
-        let g0 = &self.g0;
         // `res` keeps G itself (the finite differences of the matrix need it); the norm and
         // the corrections are those of H.
-        let evaluate = |problem: &mut P, z: &[f64], zp: &[f64], res: &mut [f64], stats: &mut Stats| {
+        let evaluate = |problem: &mut P, z: &[f64], zp: &[f64], res: &mut [f64], g0: &[f64], stats: &mut Stats| {
             residual_norm(problem, t, z, zp, res, stats).map_err(|i| (FailureKind::NonFiniteResidual, i))?;
             Ok(res.iter().zip(g0).map(|(r, g)| (r - shift * g).powi(2)).sum::<f64>().sqrt())
         };
-        let correction = |res: &[f64], delta: &mut [f64]| {
+        let correction = |res: &[f64], g0: &[f64], delta: &mut [f64]| {
             for ((d, r), g) in delta.iter_mut().zip(res).zip(g0) {
                 *d = shift * g - r;
             }
         };
-        let mut norm = evaluate(problem, z, zp, &mut self.res, stats)?;
-        let linear = &mut self.linear;
+        let mut norm = evaluate(problem, z, zp, &mut self.res, &self.g0, stats)?;
         for _ in 0..MAX_ITERATIONS {
             if norm == 0.0 {
                 return Ok(());
             }
-            gather(ns, z, zp, &mut self.u);
-            options.weights(&self.u, &mut self.w);
-            for ((inc, u), w) in self.increment.iter_mut().zip(&self.u).zip(&self.w) {
-                *inc = (f64::EPSILON.sqrt() * u.abs()).max(1.0 / w);
-            }
             // The matrix of H is that of G: the shift is constant.
-            linear
-                .setup(
-                    problem,
-                    Matrix::Initialization { n_states: ns },
-                    t,
-                    z,
-                    zp,
-                    &self.res,
-                    &self.increment,
-                    stats,
-                )
-?;
-            self.held = true;
-            correction(&self.res, &mut self.delta);
-            linear.solve(&mut self.delta);
+            self.make_matrix(problem, t, z, zp, options, stats)?;
+            correction(&self.res, &self.g0, &mut self.delta);
+            self.linear.solve(&mut self.delta);
             // Near the solution the line search cannot see a decrease below
             // rounding; a small enough update is taken in full.
             let natural = wrms(&self.delta, &self.w).0;
@@ -222,7 +227,7 @@ impl Initializer {
                     &mut self.z_trial,
                     &mut self.zp_trial,
                 );
-                if let Ok(trial) = evaluate(problem, &self.z_trial, &self.zp_trial, &mut self.res, stats) {
+                if let Ok(trial) = evaluate(problem, &self.z_trial, &self.zp_trial, &mut self.res, &self.g0, stats) {
                     if trial <= (1.0 - 1e-4 * lambda) * norm {
                         break Some(trial);
                     }
@@ -230,8 +235,8 @@ impl Initializer {
                     // at the trial point, in the weighted norm, must shrink. Unlike ‖F‖₂ it does
                     // not depend on the scaling of the equations (pressures in Pa beside flows
                     // in m3/s), which made the test above reject good steps.
-                    correction(&self.res, &mut self.trial_delta);
-                    linear.solve(&mut self.trial_delta);
+                    correction(&self.res, &self.g0, &mut self.trial_delta);
+                    self.linear.solve(&mut self.trial_delta);
                     if wrms(&self.trial_delta, &self.w).0 <= (1.0 - 0.25 * lambda) * natural {
                         break Some(trial);
                     }
@@ -367,6 +372,39 @@ impl Initializer {
 
     /// Simplified Newton with the held matrix. True with `z`, `zp`
     /// consistent; false with them as they came.
+    /// Evaluates and factors `M = [∂F/∂x' | ∂F/∂y]` at `(z, z')`, where `res`
+    /// holds the residual (for difference quotients), and holds it.
+    fn make_matrix<P: DaeProblem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        t: f64,
+        z: &[f64],
+        zp: &[f64],
+        options: &Options,
+        stats: &mut Stats,
+    ) -> Result<(), (FailureKind, usize)> {
+        let ns = problem.dims().n_states;
+        gather(ns, z, zp, &mut self.u);
+        options.weights(&self.u, &mut self.w);
+        for ((inc, u), w) in self.increment.iter_mut().zip(&self.u).zip(&self.w) {
+            *inc = (f64::EPSILON.sqrt() * u.abs()).max(1.0 / w);
+        }
+        self.held = false;
+        self.linear.setup(
+            problem,
+            Matrix::Initialization { n_states: ns },
+            t,
+            z,
+            zp,
+            &self.res,
+            &self.increment,
+            stats,
+        )?;
+        self.held = true;
+        self.held_age = 0;
+        Ok(())
+    }
+
     fn solve_with_held_matrix<P: DaeProblem + ?Sized>(
         &mut self,
         problem: &mut P,
@@ -375,14 +413,14 @@ impl Initializer {
         zp: &mut [f64],
         options: &Options,
         stats: &mut Stats,
-    ) -> bool {
+    ) -> Option<usize> {
         let ns = problem.dims().n_states;
         self.z_trial.copy_from_slice(z);
         self.zp_trial.copy_from_slice(zp);
         let mut previous = f64::INFINITY;
-        for _ in 0..MAX_HELD_ITERATIONS {
+        for iteration in 1..=MAX_HELD_ITERATIONS {
             if residual_norm(problem, t, &self.z_trial, &self.zp_trial, &mut self.res, stats).is_err() {
-                return false;
+                return None;
             }
             for (d, r) in self.delta.iter_mut().zip(&self.res) {
                 *d = -r;
@@ -392,17 +430,20 @@ impl Initializer {
             options.weights(&self.u, &mut self.w);
             let natural = wrms(&self.delta, &self.w).0;
             if !natural.is_finite() || natural > MAX_HELD_RATE * previous {
-                return false;
+                return None;
             }
             scatter(ns, &self.delta, 1.0, &mut self.z_trial, &mut self.zp_trial);
-            if natural <= TOLERANCE {
+            // The error left after this correction is about `ρ/(1 − ρ)` of it, with the
+            // contraction `ρ` measured on this solve.
+            let rate = natural / previous;
+            if natural <= TOLERANCE || (iteration > 1 && natural * rate / (1.0 - rate) <= ESTIMATED_TOLERANCE) {
                 z.copy_from_slice(&self.z_trial);
                 zp.copy_from_slice(&self.zp_trial);
-                return true;
+                return Some(iteration);
             }
             previous = natural;
         }
-        false
+        None
     }
 }
 

@@ -42,6 +42,7 @@ mod options;
 mod problem;
 mod roots;
 mod solution;
+mod sparse;
 
 pub use error::{FailureKind, SolveError, StepError};
 pub use euler::{BackwardEuler, StepOutcome};

@@ -1,10 +1,12 @@
 //! Dense LU with partial pivoting on a matrix owned by the solver, with all
 //! workspace allocated up front so factor and solve never allocate, and the
-//! assembly of the two matrices the solver factors.
+//! assembly of the two matrices the solver factors (by the sparse LU of
+//! `sparse.rs` when the problem states a sparse pattern).
 
 use crate::error::FailureKind;
 use crate::problem::{DaeProblem, FiniteDifferences};
 use crate::solution::Stats;
+use crate::sparse::SparseLu;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::lu::partial_pivoting::{factor, solve};
 use faer::{Mat, MatMut, Par};
@@ -203,8 +205,14 @@ pub(crate) struct LinearSystem {
     fd: FiniteDifferences,
     /// `None` until the problem has been asked once.
     analytic: Option<bool>,
+    /// Whether [`DaeProblem::initialization_jacobian`] may provide the matrix (until it says no).
+    analytic_initialization: bool,
     /// `∂F/∂z` for the analytic initialization matrix; allocated on first use.
     scratch: Option<Mat<f64>>,
+    /// The sparse LU that factors the matrix assembled in `lu`, when the
+    /// problem states a sparse pattern; asked for at the first setup.
+    sparse: Option<SparseLu>,
+    pattern_asked: bool,
 }
 
 impl LinearSystem {
@@ -213,7 +221,10 @@ impl LinearSystem {
             lu: DenseLu::new(n),
             fd: FiniteDifferences::new(n),
             analytic: None,
+            analytic_initialization: true,
             scratch: None,
+            sparse: None,
+            pattern_asked: false,
         }
     }
 
@@ -232,6 +243,16 @@ impl LinearSystem {
         stats: &mut Stats,
     ) -> Result<(), (FailureKind, usize)> {
         stats.jacobian_evals += 1;
+        if !self.pattern_asked {
+            self.pattern_asked = true;
+            self.sparse = problem.jacobian_pattern().and_then(|rows| SparseLu::new(z.len(), &rows));
+        }
+        if let (Matrix::Initialization { .. }, true) = (which, self.analytic_initialization) {
+            if problem.initialization_jacobian(t, z, zp, self.lu.matrix_mut()) {
+                return self.factor(stats);
+            }
+            self.analytic_initialization = false;
+        }
         // The iteration matrix is linear in cj: J(1) − J(0) = ∂F/∂z'.
         let cj = match which {
             Matrix::Iteration { cj } => cj,
@@ -285,13 +306,24 @@ impl LinearSystem {
                 );
             }
         }
+        self.factor(stats)
+    }
+
+    /// Factors the assembled matrix, sparse when the pattern allows.
+    fn factor(&mut self, stats: &mut Stats) -> Result<(), (FailureKind, usize)> {
         stats.lu_factorizations += 1;
-        self.lu.factor()
+        match &mut self.sparse {
+            Some(sparse) => sparse.factor(self.lu.a.as_ref()),
+            None => self.lu.factor(),
+        }
     }
 
     /// `rhs ← A⁻¹ rhs` with the last successful [`setup`](Self::setup).
     pub(crate) fn solve(&mut self, rhs: &mut [f64]) {
-        self.lu.solve(rhs);
+        match &mut self.sparse {
+            Some(sparse) => sparse.solve(rhs),
+            None => self.lu.solve(rhs),
+        }
     }
 }
 

@@ -88,6 +88,24 @@ pub trait DaeProblem {
         false
     }
 
+    /// Writes the consistent-initialization matrix `[∂F/∂x' | ∂F/∂y]` (columns
+    /// of the states: `∂F/∂x'`; of the others: `∂F/∂y`) into `jac` (zeroed
+    /// before the call) and returns `true`, or returns `false` when the problem
+    /// does not provide it; the integrator then combines two
+    /// [`jacobian`](Self::jacobian) calls (or differences).
+    fn initialization_jacobian(&mut self, t: f64, z: &[f64], zp: &[f64], jac: MatMut<'_, f64>) -> bool {
+        let _ = (t, z, zp, jac);
+        false
+    }
+
+    /// The structural pattern of the matrices above: for each column `j`, the
+    /// rows whose residual can depend on `z_j` or `z'_j`. Entries outside it
+    /// must be zero. With a pattern, large sparse matrices are factored by a
+    /// sparse LU; `None` (the default) keeps the dense LU.
+    fn jacobian_pattern(&self) -> Option<Vec<Vec<usize>>> {
+        None
+    }
+
     /// Which components of `z` the local error test weighs (`mask`, all true on
     /// entry; the states are always tested). A problem may leave out algebraic
     /// variables that follow the states without derivatives (`y = g(x)`),

@@ -80,22 +80,31 @@ impl ColoredJacobian {
         }
     }
 
+    /// The rows each column can reach.
+    pub(super) fn pattern(&self) -> &[Vec<usize>] {
+        &self.rows
+    }
+
     /// Number of tangent sweeps per matrix.
     pub(super) fn sweeps(&self) -> usize {
         self.groups.len()
     }
 
-    /// Writes `dF/dz + cj dF/dz'` of the tape's outputs, column-major `n x n`, into `jac`.
+    /// Writes the matrix whose column `j` is `a_j dF/dz_j + b_j dF/dz'_j`, `(a_j, b_j) =
+    /// seed(j)` (`z'_j` only for states), of the tape's outputs, column-major `n x n`, into
+    /// `jac`: `(1, cj)` for every column gives the iteration matrix `dF/dz + cj dF/dz'`, `(0, 1)`
+    /// for states and `(1, 0)` for the others the initialization matrix `[dF/dx' | dF/dy]`.
     /// Allocates nothing; the statuses of the sweeps are combined.
-    pub(super) fn iteration_matrix(&mut self, tape: &Tape, inputs: &[f64], cj: f64, jac: &mut [f64], ws: &mut Workspace) -> EvalStatus {
+    pub(super) fn matrix(&mut self, tape: &Tape, inputs: &[f64], seed: impl Fn(usize) -> (f64, f64), jac: &mut [f64], ws: &mut Workspace) -> EvalStatus {
         let n = self.rows.len();
         jac[..n * n].iter_mut().for_each(|x| *x = 0.0);
         let mut status = EvalStatus::default();
         for group in &self.groups {
             for &j in group {
-                self.seeds[self.z_start + j] = 1.0;
+                let (a, b) = seed(j);
+                self.seeds[self.z_start + j] = a;
                 if j < self.n_states {
-                    self.seeds[self.zp_start + j] = cj;
+                    self.seeds[self.zp_start + j] = b;
                 }
             }
             let s = tape.eval_with_tangent(inputs, &self.seeds, &mut self.values, &mut self.tangents, ws);

@@ -94,7 +94,9 @@ pub struct CompiledProblem {
     /// The explicitly solved equations of the sorted blocks, in block order, each with the slot
     /// of its unknown: evaluated in turn they give consistent guesses for everything but the
     /// tearing variables and implicit unknowns.
-    sweep: Vec<(Evaluator, Slot)>,
+    sweep: Vec<SweepGroup>,
+    /// The part of `sweep` the event handler needs ([`needed_by`]).
+    event_sweep: Vec<SweepGroup>,
     /// Per component of `z`: whether the local error test should weigh it (see
     /// [`CompiledProblem::error_test_mask`]).
     error_test: Vec<bool>,
@@ -441,13 +443,77 @@ fn inline_solutions(e: &Expr, solutions: &HashMap<Quantity, &Expr>, symbols: &De
     })
 }
 
+/// Consecutive explicitly solved equations of which none reads another's unknown, as one
+/// tape: one evaluation per group instead of one per equation (the sweep runs in every
+/// event iteration, and a controller sampled every 10 ms makes those most of a run).
+#[derive(Clone, Debug)]
+struct SweepGroup {
+    tape: Evaluator,
+    slots: Vec<Slot>,
+    out: Vec<f64>,
+    /// The equations one by one, for a group whose tape fails as a whole.
+    single: Vec<Evaluator>,
+}
+
+impl SweepGroup {
+    /// Groups the equations `(tape, slot)` in their order (each tape has one output).
+    fn group(equations: Vec<(Expr, Tape, Slot)>, slots: &QuantitySlots<'_>, model: &FlatModel) -> Result<Vec<SweepGroup>, TapeError> {
+        let mut groups = Vec::new();
+        let mut current: Vec<(Expr, Tape, Slot)> = Vec::new();
+        let close = |current: &mut Vec<(Expr, Tape, Slot)>, groups: &mut Vec<SweepGroup>| -> Result<(), TapeError> {
+            if current.is_empty() {
+                return Ok(());
+            }
+            let exprs: Vec<Expr> = current.iter().map(|(e, _, _)| e.clone()).collect();
+            let tape = compile_outputs(&exprs, slots, model)?;
+            let (slots, single): (Vec<Slot>, Vec<Evaluator>) = current.drain(..).map(|(_, tape, slot)| (slot, Evaluator::new(tape))).unzip();
+            groups.push(SweepGroup { out: vec![0.0; slots.len()], tape: Evaluator::new(tape), slots, single });
+            Ok(())
+        };
+        for (e, tape, slot) in equations {
+            if tape.input_slots().any(|d| current.iter().any(|(_, _, s)| *s == d)) {
+                close(&mut current, &mut groups)?;
+            }
+            current.push((e, tape, slot));
+        }
+        close(&mut current, &mut groups)?;
+        Ok(groups)
+    }
+}
+
+/// The explicit equations (in order) whose unknowns the `readers` read, directly or through
+/// other explicit equations: all that an event handler needs swept (the report variables and
+/// energy integrands of a vehicle model, most of its equations, are not).
+fn needed_by<'a>(equations: &[(Expr, Tape, Slot)], readers: impl IntoIterator<Item = &'a Tape>) -> Vec<(Expr, Tape, Slot)> {
+    let mut needed: BTreeSet<Slot> = readers.into_iter().flat_map(|t| t.input_slots()).collect();
+    let mut kept: Vec<(Expr, Tape, Slot)> = Vec::new();
+    for (e, tape, slot) in equations.iter().rev() {
+        if needed.contains(slot) {
+            needed.extend(tape.input_slots());
+            kept.push((e.clone(), tape.clone(), *slot));
+        }
+    }
+    kept.reverse();
+    kept
+}
+
 /// Evaluates the explicitly solved equations in order, each writing its unknown's slot (see
-/// [`CompiledProblem::sweep_explicit_equations`]).
-fn sweep(equations: &mut [(Evaluator, Slot)], inputs: &mut [f64]) {
+/// [`CompiledProblem::sweep_explicit_equations`]); values that are not finite are not written.
+fn sweep(groups: &mut [SweepGroup], inputs: &mut [f64]) {
     let mut value = [0.0];
-    for (evaluator, slot) in equations {
-        if evaluator.eval(inputs, &mut value) && value[0].is_finite() {
-            inputs[*slot as usize] = value[0];
+    for group in groups {
+        if group.tape.eval(inputs, &mut group.out) {
+            for (&slot, &x) in group.slots.iter().zip(&group.out) {
+                if x.is_finite() {
+                    inputs[slot as usize] = x;
+                }
+            }
+            continue;
+        }
+        for (evaluator, &slot) in group.single.iter_mut().zip(&group.slots) {
+            if evaluator.eval(inputs, &mut value) && value[0].is_finite() {
+                inputs[slot as usize] = value[0];
+            }
         }
     }
 }
@@ -713,8 +779,10 @@ impl CompiledProblem {
         for (e, q) in &sweep_exprs {
             let Some(&slot) = slots.quantities.get(q) else { continue };
             let tape = compile_outputs(std::slice::from_ref(e), &slots, model).map_err(|e| vec![tape_error("explicit solutions", e)])?;
-            sweep.push((Evaluator::new(tape), slot));
+            sweep.push((e.clone(), tape, slot));
         }
+        let sweep_equations = sweep;
+        let sweep = SweepGroup::group(sweep_equations.clone(), &slots, model).map_err(|e| vec![tape_error("explicit solutions", e)])?;
 
         let state_of = |v: VarId, span: crate::source::Span| -> Result<usize, Diagnostic> {
             let q = structure.symbols.quantity_of_var(v);
@@ -787,6 +855,8 @@ impl CompiledProblem {
             actions: vec![0.0; action_exprs.len()],
             algorithm: Vec::new(),
         };
+        let readers = [&relation_tape, &difference_tape, &condition_tape, &action_tape].into_iter().chain(compiled_algorithms.iter().map(|(a, ..)| &a.tape));
+        let event_sweep = SweepGroup::group(needed_by(&sweep_equations, readers), &slots, model).map_err(|e| vec![tape_error("explicit solutions", e)])?;
         let events = Events {
             discrete,
             z_pre,
@@ -831,6 +901,7 @@ impl CompiledProblem {
             jacobian,
             events,
             sweep,
+            event_sweep,
             error_test,
             initial_tape,
             free_states,
@@ -909,17 +980,43 @@ impl CompiledProblem {
     /// Writes the iteration matrix `dF/dz + cj dF/dz'` into `jac`, column-major `n x n`.
     /// Returns false when the evaluation failed. Allocates nothing.
     pub fn jacobian(&mut self, t: f64, z: &[f64], zp: &[f64], cj: f64, jac: &mut [f64]) -> bool {
+        self.seeded_matrix(t, z, zp, |_| (1.0, cj), jac)
+    }
+
+    /// Writes the matrix of the consistent initialization, `[dF/dx' | dF/dy]` (the unknowns
+    /// are the states' derivatives and the other unknowns), into `jac`, column-major `n x n`:
+    /// one set of sweeps where `dF/dz` and `dF/dz'` separately took two.
+    pub fn initialization_jacobian(&mut self, t: f64, z: &[f64], zp: &[f64], jac: &mut [f64]) -> bool {
+        let ns = self.n_states();
+        self.seeded_matrix(t, z, zp, |j| if j < ns { (0.0, 1.0) } else { (1.0, 0.0) }, jac)
+    }
+
+    /// The rows each column of the matrices above can reach (the tape's dependencies and the
+    /// state-chain rows): the structural sparsity pattern.
+    pub fn jacobian_pattern(&self) -> Vec<Vec<usize>> {
+        let mut rows = self.jacobian.pattern().to_vec();
+        for (i, row) in self.rows.iter().enumerate() {
+            if let Row::StateChain { state, next } = *row {
+                rows[state].push(i);
+                rows[next].push(i);
+            }
+        }
+        rows
+    }
+
+    /// Column `j` of `jac` = `a_j dF/dz_j + b_j dF/dz'_j` with `(a_j, b_j) = seed(j)`.
+    fn seeded_matrix(&mut self, t: f64, z: &[f64], zp: &[f64], seed: impl Fn(usize) -> (f64, f64), jac: &mut [f64]) -> bool {
         let n = self.len();
         if jac.len() < n * n || !self.load_inputs(t, z, zp) {
             return false;
         }
-        if !self.jacobian.iteration_matrix(&self.residual_tape, &self.inputs, cj, jac, &mut self.residual_ws).is_ok() {
+        if !self.jacobian.matrix(&self.residual_tape, &self.inputs, &seed, jac, &mut self.residual_ws).is_ok() {
             return false;
         }
         for (i, row) in self.rows.iter().enumerate() {
             if let Row::StateChain { state, next } = *row {
-                jac[state * n + i] += cj;
-                jac[next * n + i] -= 1.0;
+                jac[state * n + i] += seed(state).1;
+                jac[next * n + i] -= seed(next).0;
             }
         }
         true
@@ -1072,7 +1169,7 @@ impl CompiledProblem {
         }
         let inputs = &mut self.inputs;
         let ev = &mut self.events;
-        let sweep_equations = &mut self.sweep;
+        let sweep_equations = &mut self.event_sweep;
         let n_states = self.n_states;
         inputs[TIME_SLOT] = t;
         inputs[Z_START..Z_START + n].copy_from_slice(&z[..n]);
@@ -1229,6 +1326,10 @@ impl CompiledProblem {
             inputs[*pre as usize] = inputs[*slot as usize];
         }
         ev.history.record(t, inputs);
+        // All explicit unknowns in the new mode: the start of the re-initialization.
+        if changed {
+            sweep(&mut self.sweep, inputs);
+        }
         z[n_states..n].copy_from_slice(&inputs[Z_START + n_states..Z_START + n]);
         Ok(changed)
     }

@@ -210,6 +210,11 @@ impl Tape {
         &self.messages
     }
 
+    /// Every input slot the tape reads, by data or by control (conditions, loop bounds).
+    pub fn input_slots(&self) -> impl Iterator<Item = Slot> + '_ {
+        self.inputs.iter().map(|&(_, slot)| slot)
+    }
+
     /// The input slots output `output` depends on (sorted; empty for a constant or an unknown
     /// output). A conservative structural pattern: the union over all branches.
     pub fn dependencies(&self, output: Slot) -> &[Slot] {
