@@ -185,6 +185,12 @@ impl DaeProblem for CompiledDae<'_> {
         !self.padded() && self.problem.initialization_jacobian(t, z, zp, &mut self.dense) && self.copy_dense(jac)
     }
 
+    fn nominal(&self, nominal: &mut [f64]) {
+        if !self.padded() {
+            nominal.copy_from_slice(self.problem.nominal_values());
+        }
+    }
+
     fn jacobian_pattern(&self) -> Option<Vec<Vec<usize>>> {
         (!self.padded()).then(|| self.problem.jacobian_pattern())
     }

@@ -321,3 +321,36 @@ fn set_takes_true_and_false_for_boolean_parameters_and_checks_the_type() {
     assert_eq!(code, 2);
     assert!(stderr.contains("is not a number, `true` or `false`"), "{stderr}");
 }
+
+#[test]
+fn nominal_scales_the_absolute_tolerance() {
+    let run = |file: &str, name: &str| {
+        let out = out_dir(name);
+        let (code, _, stderr) = hybc(&["simulate", file, "--stop", "1", "--out", out.to_str().unwrap()]);
+        assert_eq!(code, 0, "{stderr}");
+        let s = summary(&out.join("NominalScaling.summary.json"));
+        let x = s["final_values"].as_array().unwrap().iter().find(|v| v["name"] == "x").unwrap()["value"].as_f64().unwrap();
+        (x, s["stats"]["steps"].as_u64().unwrap())
+    };
+    // Closed form x(1) = 2e-6 e^{-2}. With nominal = 1e-6 the error is that of rtol 1e-6 with
+    // first-order control (measured 1.3e-3 relative, like the unit-scale decay in the solver
+    // tests, 1572 steps); without it atol 1e-8 = 0.5 % of x(0) governs (measured 10.9 %, 20 steps).
+    let exact = 2e-6 * (-2.0f64).exp();
+    let (scaled, steps_scaled) = run("tests/sim/nominal_scaling.hyb", "nominal_scaling");
+    assert!(relative_error(scaled, exact) < 2e-3, "x(1) = {scaled:e}, exact {exact:e}");
+    let src = std::fs::read_to_string("tests/sim/nominal_scaling.hyb").unwrap().replace(", nominal = scale", "");
+    let plain = out_dir("nominal_scaling_plain").with_extension("hyb");
+    std::fs::write(&plain, src).unwrap();
+    let (unscaled, steps_unscaled) = run(plain.to_str().unwrap(), "nominal_scaling_unscaled");
+    assert!(relative_error(unscaled, exact) > 10.0 * relative_error(scaled, exact), "{unscaled:e} vs {scaled:e}");
+    assert!(steps_scaled > 10 * steps_unscaled, "{steps_scaled} vs {steps_unscaled} steps");
+}
+
+#[test]
+fn a_zero_nominal_is_an_error_at_the_variable() {
+    let out = out_dir("bad_nominal");
+    let (code, _, stderr) = hybc(&["simulate", "tests/sim/bad_nominal.hyb", "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 1);
+    assert!(stderr.contains("the nominal value of `x` is 0; it must be finite and nonzero"), "{stderr}");
+    assert!(stderr.contains("bad_nominal.hyb:4:3"), "{stderr}");
+}

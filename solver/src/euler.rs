@@ -166,6 +166,8 @@ pub struct BackwardEuler<'p, P: HybridProblem + ?Sized> {
     reinitialized: bool,
     /// Components in the local error test ([`DaeProblem::error_test_mask`]).
     tested: Vec<bool>,
+    /// Nominal magnitudes that scale `atol` ([`DaeProblem::nominal`]).
+    nominal: Vec<f64>,
     /// Root-event rounds at the current instant.
     instant: Instant,
     stats: Stats,
@@ -192,6 +194,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             )));
         }
         let n = dims.len();
+        let nominal = crate::problem::nominal_of(&*problem);
         let v = || vec![0.0; n];
         let mut s = Self {
             problem,
@@ -228,6 +231,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             fired: Vec::with_capacity(dims.n_roots + 1),
             reinitialized: false,
             tested: vec![true; n],
+            nominal,
             instant: Instant::new(),
             stats: Stats::default(),
         };
@@ -376,7 +380,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
         let StepControl::Adaptive { h_min, h_max, .. } = self.options.step else {
             return self.h;
         };
-        self.options.weights(&self.z, &mut self.w);
+        self.options.weights(&self.z, &self.nominal, &mut self.w);
         let ns = self.dims.n_states;
         let (norm, _) = wrms(&self.zp[..ns], &self.w[..ns]);
         let h = 1e-3 * (self.options.t_stop - self.options.t_start);
@@ -536,7 +540,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             };
             self.z_pred[i] = self.z[i] + h * rate;
         }
-        self.options.weights(&self.z, &mut self.w);
+        self.options.weights(&self.z, &self.nominal, &mut self.w);
         let stale = |cj_matrix: f64| !(0.6..=1.67).contains(&(cj / cj_matrix));
         let mut fresh = false;
         let fixed = matches!(self.options.step, StepControl::Fixed { .. });

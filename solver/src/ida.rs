@@ -19,7 +19,7 @@
 //! `IDARootInit`/`IDAGetRootInfo`; event iteration (roots whose sign the
 //! handler changed) and the chattering limit work as in backward Euler.
 //!
-//! Options: `rtol`/`atol` go to `IDASStolerances` (IDA's weights are those
+//! Options: `rtol` and `atol` times the nominal magnitudes go to `IDASVtolerances` (IDA's weights are those
 //! of [`Options`]), `h_init` to `IDASetInitStep`, `h_max` to
 //! `IDASetMaxStep`, `h_min` to `IDASetMinStep` but raised to at least
 //! `100 ε max(|t_start|, |t_stop|)` (backward Euler's floor; without one
@@ -133,6 +133,8 @@ pub struct Ida<'p, P: HybridProblem + ?Sized> {
     yp: sun::N_Vector,
     /// 1 for differential, 0 for algebraic components.
     id: sun::N_Vector,
+    /// Absolute tolerances, `atol` times each component's nominal magnitude.
+    abstol: sun::N_Vector,
     /// Scratch for error weights and local error estimates.
     weights: sun::N_Vector,
     local_errors: sun::N_Vector,
@@ -215,6 +217,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             yy: ptr::null_mut(),
             yp: ptr::null_mut(),
             id: ptr::null_mut(),
+            abstol: ptr::null_mut(),
             weights: ptr::null_mut(),
             local_errors: ptr::null_mut(),
             matrix: ptr::null_mut(),
@@ -422,6 +425,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
                 &mut self.yy,
                 &mut self.yp,
                 &mut self.id,
+                &mut self.abstol,
                 &mut self.weights,
                 &mut self.local_errors,
             ] {
@@ -429,7 +433,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             }
             self.mem = sun::IDACreate(ctx);
             self.matrix = sun::SUNDenseMatrix(len, len, ctx);
-            let vectors = [self.yy, self.yp, self.id, self.weights, self.local_errors];
+            let vectors = [self.yy, self.yp, self.id, self.abstol, self.weights, self.local_errors];
             if vectors.iter().any(|v| v.is_null()) || self.mem.is_null() || self.matrix.is_null() {
                 return Err(self.memory_failure());
             }
@@ -440,6 +444,10 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             let ns = self.dims.n_states;
             for (i, id) in vector(self.id, n).iter_mut().enumerate() {
                 *id = if i < ns { 1.0 } else { 0.0 };
+            }
+            let nominal = crate::problem::nominal_of(&*self.user().problem);
+            for (a, nominal) in vector(self.abstol, n).iter_mut().zip(nominal) {
+                *a = self.options.atol * nominal;
             }
         }
         Ok(())
@@ -467,7 +475,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
                 self.yy,
                 self.yp,
             ))?;
-            self.check(sun::IDASStolerances(mem, o.rtol, o.atol))?;
+            self.check(sun::IDASVtolerances(mem, o.rtol, self.abstol))?;
             self.check(sun::IDASetUserData(mem, self.data.as_ptr().cast()))?;
             self.check(sun::IDASetId(mem, self.id))?;
             self.check(sun::IDASetSuppressAlg(mem, int(o.suppress_algebraic_error as usize)))?;
@@ -827,7 +835,7 @@ impl<P: HybridProblem + ?Sized> Drop for Ida<'_, P> {
             if !self.matrix.is_null() {
                 sun::SUNMatDestroy(self.matrix);
             }
-            for v in [self.yy, self.yp, self.id, self.weights, self.local_errors] {
+            for v in [self.yy, self.yp, self.id, self.abstol, self.weights, self.local_errors] {
                 if !v.is_null() {
                     sun::N_VDestroy(v);
                 }

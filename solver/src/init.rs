@@ -50,6 +50,8 @@ pub(crate) struct Initializer {
     /// many held-matrix solves it served.
     held: bool,
     held_age: usize,
+    /// The problem's nominal magnitudes (empty until the first solve).
+    nominal: Vec<f64>,
     res: Vec<f64>,
     delta: Vec<f64>,
     u: Vec<f64>,
@@ -71,6 +73,7 @@ impl Initializer {
             linear: LinearSystem::new(n),
             held: false,
             held_age: 0,
+            nominal: Vec::new(),
             res: v(),
             delta: v(),
             u: v(),
@@ -118,6 +121,9 @@ impl Initializer {
             component: Some(component),
         };
         zp[ns..].fill(0.0);
+        if self.nominal.is_empty() {
+            self.nominal = crate::problem::nominal_of(problem);
+        }
         if self.held {
             if let Some(iterations) = self.solve_with_held_matrix(problem, t, z, zp, options, stats) {
                 self.held_age += 1;
@@ -302,7 +308,7 @@ impl Initializer {
         let mut step = vec![0.0; k];
         let mut weights = vec![0.0; z.len()];
         for _ in 0..MAX_INITIAL_ITERATIONS {
-            options.weights(z, &mut weights);
+            options.weights(z, &self.nominal, &mut weights);
             // Finite-difference columns, each after re-solving y and x'.
             for (c, &j) in free.iter().enumerate() {
                 if !chosen.is_empty() && !chosen.contains(&c) {
@@ -385,7 +391,7 @@ impl Initializer {
     ) -> Result<(), (FailureKind, usize)> {
         let ns = problem.dims().n_states;
         gather(ns, z, zp, &mut self.u);
-        options.weights(&self.u, &mut self.w);
+        options.weights(&self.u, &self.nominal, &mut self.w);
         for ((inc, u), w) in self.increment.iter_mut().zip(&self.u).zip(&self.w) {
             *inc = (f64::EPSILON.sqrt() * u.abs()).max(1.0 / w);
         }
@@ -427,7 +433,7 @@ impl Initializer {
             }
             self.linear.solve(&mut self.delta);
             gather(ns, &self.z_trial, &self.zp_trial, &mut self.u);
-            options.weights(&self.u, &mut self.w);
+            options.weights(&self.u, &self.nominal, &mut self.w);
             let natural = wrms(&self.delta, &self.w).0;
             if !natural.is_finite() || natural > MAX_HELD_RATE * previous {
                 return None;

@@ -132,10 +132,13 @@ impl Options {
         }
     }
 
-    /// Error weights `w_i = 1 / (rtol |z_i| + atol)` into `w`.
-    pub(crate) fn weights(&self, z: &[f64], w: &mut [f64]) {
-        for (w, z) in w.iter_mut().zip(z) {
-            *w = 1.0 / (self.rtol * z.abs() + self.atol);
+    /// Error weights `w_i = 1 / (rtol |z_i| + atol nominal_i)` into `w`: the
+    /// absolute tolerance scaled by each component's nominal size
+    /// ([`DaeProblem::nominal`](crate::DaeProblem::nominal)), so that `atol`
+    /// means the same for a pressure of 10⁷ Pa and a flow of 10⁻⁴ m³/s.
+    pub(crate) fn weights(&self, z: &[f64], nominal: &[f64], w: &mut [f64]) {
+        for ((w, z), nominal) in w.iter_mut().zip(z).zip(nominal) {
+            *w = 1.0 / (self.rtol * z.abs() + self.atol * nominal);
         }
     }
 }

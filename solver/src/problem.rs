@@ -33,6 +33,19 @@ impl Dims {
     }
 }
 
+/// The problem's nominal magnitudes ([`DaeProblem::nominal`]), with any value
+/// that is not positive and finite taken as 1.
+pub(crate) fn nominal_of<P: DaeProblem + ?Sized>(problem: &P) -> Vec<f64> {
+    let mut nominal = vec![1.0; problem.dims().len()];
+    problem.nominal(&mut nominal);
+    for x in &mut nominal {
+        if !(x.is_finite() && *x > 0.0) {
+            *x = 1.0;
+        }
+    }
+    nominal
+}
+
 /// A model: the fully implicit differential-algebraic system
 ///
 /// ```text
@@ -96,6 +109,14 @@ pub trait DaeProblem {
     fn initialization_jacobian(&mut self, t: f64, z: &[f64], zp: &[f64], jac: MatMut<'_, f64>) -> bool {
         let _ = (t, z, zp, jac);
         false
+    }
+
+    /// Nominal magnitudes of the components of `z` (all 1 on entry, the
+    /// default): the absolute tolerance of component `i` is `atol *
+    /// nominal[i]` (Modelica's `nominal` attribute). Values must be positive
+    /// and finite.
+    fn nominal(&self, nominal: &mut [f64]) {
+        let _ = nominal;
     }
 
     /// The structural pattern of the matrices above: for each column `j`, the

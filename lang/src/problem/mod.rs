@@ -94,6 +94,8 @@ pub struct CompiledProblem {
     /// The explicitly solved equations of the sorted blocks, in block order, each with the slot
     /// of its unknown: evaluated in turn they give consistent guesses for everything but the
     /// tearing variables and implicit unknowns.
+    /// `|nominal|` of each unknown (1 where none is given).
+    nominal: Vec<f64>,
     sweep: Vec<SweepGroup>,
     /// The part of `sweep` the event handler needs ([`needed_by`]).
     event_sweep: Vec<SweepGroup>,
@@ -518,6 +520,37 @@ fn sweep(groups: &mut [SweepGroup], inputs: &mut [f64]) {
     }
 }
 
+/// `|nominal|` of each unknown (the attribute evaluated with the parameters; 1 where none is
+/// given and for derivatives); a nominal that is zero or not finite is an error at the variable.
+fn nominal_values<'q>(model: &FlatModel, quantities: impl Iterator<Item = &'q Quantity>, known: &BTreeMap<VarId, f64>) -> Result<Vec<f64>, Diagnostics> {
+    let env = start_env(model, known);
+    let mut errors = Vec::new();
+    let mut nominal = Vec::new();
+    for q in quantities {
+        let var = model.var(q.var);
+        let value = match &var.nominal {
+            Some(e) if q.order == 0 => match eval(e, &env) {
+                Ok(x) if x.is_finite() && x != 0.0 => x.abs(),
+                Ok(x) => {
+                    errors.push(Diagnostic::error(ErrorCode::Evaluation, format!("the nominal value of `{}` is {x}; it must be finite and nonzero", var.name)).at(var.span, "declared here"));
+                    1.0
+                }
+                Err(err) => {
+                    errors.push(Diagnostic::error(ErrorCode::Evaluation, format!("cannot evaluate the nominal value of `{}`: {}", var.name, eval_message(&err))).at(var.span, "declared here"));
+                    1.0
+                }
+            },
+            _ => 1.0,
+        };
+        nominal.push(value);
+    }
+    if errors.is_empty() {
+        Ok(nominal)
+    } else {
+        Err(errors)
+    }
+}
+
 /// An evaluation environment with the parameter values, for start values and sample clocks.
 fn start_env<'m>(model: &'m FlatModel, known: &BTreeMap<VarId, f64>) -> Env<'m> {
     let mut env = Env::new(model);
@@ -839,6 +872,7 @@ impl CompiledProblem {
 
         let z_names: Vec<String> = states.iter().chain(&algebraic).map(|q| structure.name(model, *q)).collect();
         let start = start_values(model, structure, states.iter().chain(&algebraic), &known)?;
+        let nominal = nominal_values(model, states.iter().chain(&algebraic), &known)?;
 
         let mut inputs = vec![0.0; layout.first];
         for (k, x) in known.values().enumerate() {
@@ -897,6 +931,7 @@ impl CompiledProblem {
             output_names,
             known: known.iter().map(|(v, x)| (model.var(*v).name.clone(), *x)).collect(),
             start,
+            nominal,
             inputs,
             jacobian,
             events,
@@ -945,6 +980,12 @@ impl CompiledProblem {
     /// Start values of `z`: `start` attributes (merged over alias classes), 0 where none is given.
     pub fn start_values(&self) -> &[f64] {
         &self.start
+    }
+
+    /// Nominal magnitudes of the unknowns `z` (the `nominal` attribute; 1 where none is given):
+    /// the solvers scale their absolute tolerance by them.
+    pub fn nominal_values(&self) -> &[f64] {
+        &self.nominal
     }
 
     /// Values of the parameters and constants (after overrides), by name.
