@@ -166,7 +166,7 @@ fn if_evaluates_only_the_taken_branch() {
     assert!(status.loop_limit());
     // A constant condition compiles only the taken branch.
     let tape = compile(&[if_(c(1.0).lt(c(2.0)), v(x) * 2.0, sqrt(v(x)))], &slots, &m.model);
-    assert!(!tape.ops().iter().any(|op| matches!(op, Op::Unary { .. } | Op::JumpIfFalse { .. })), "{tape}");
+    assert!(!tape.ops().iter().any(|op| op.as_unary().is_some() || matches!(op, Op::JumpIfFalse { .. })), "{tape}");
 }
 
 #[test]
@@ -336,7 +336,7 @@ fn residuals_and_common_subexpressions() {
     let (out, status) = run(&tape, &[0.7, 0.2]);
     assert!(status.is_ok());
     assert_eq!(out, [0.7f64.sin() * 0.7f64.sin() - 0.2, (0.7f64.sin() + 6.0) - 0.2 * 2.0]);
-    let sines = tape.ops().iter().filter(|op| matches!(op, Op::Unary { .. })).count();
+    let sines = tape.ops().iter().filter(|op| op.as_unary().is_some()).count();
     let loads = tape.describe().lines().filter(|l| l.trim_start().starts_with("input ")).count();
     assert_eq!((sines, loads), (1, 2), "{tape}");
     // Commutative operands are shared: x*y and y*x are one multiplication.

@@ -264,8 +264,9 @@ impl<'a> Compiler<'a> {
         inputs.sort_by_key(|&(_, slot)| slot);
         let n_inputs = inputs.last().map_or(0, |&(_, slot)| slot as usize + 1);
         let n_outputs = self.outputs.iter().map(|&(slot, _)| slot as usize + 1).max().unwrap_or(0);
-        let ops = fuse(self.code, &self.outputs, &self.mutable, self.n_regs);
+        let mut ops = optimize(self.code, &self.outputs, &self.mutable, self.n_regs);
         let dependencies = dependencies(&ops, &inputs, &self.outputs, self.n_regs, n_outputs);
+        ops.push(Op::End);
         let tape = Tape {
             id: NEXT_TAPE_ID.fetch_add(1, Ordering::Relaxed),
             ops,
@@ -376,7 +377,7 @@ impl<'a> Compiler<'a> {
         }
         let built = self.cached(Key::Unary(f, a), |c| {
             let dst = c.fresh();
-            c.emit(Op::Unary { f, dst, a });
+            c.emit(Op::unary(f, dst, a));
             Ok(dst)
         });
         built.unwrap_or(a) // the builder cannot fail
@@ -403,13 +404,7 @@ impl<'a> Compiler<'a> {
         let (a, b) = if f.is_commutative() && b < a { (b, a) } else { (a, b) };
         let built = self.cached(Key::Binary(f, a, b), |c| {
             let dst = c.fresh();
-            c.emit(match f {
-                Fn2::Add => Op::Add { dst, a, b },
-                Fn2::Sub => Op::Sub { dst, a, b },
-                Fn2::Mul => Op::Mul { dst, a, b },
-                Fn2::Div => Op::Div { dst, a, b },
-                _ => Op::Binary { f, dst, a, b },
-            });
+            c.emit(Op::binary(f, dst, a, b));
             Ok(dst)
         });
         built.unwrap_or(a) // the builder cannot fail
@@ -912,49 +907,140 @@ fn binary_fn(op: BinaryOp) -> Fn2 {
     }
 }
 
-/// Peephole fusion of two adjacent arithmetic instructions into one [`Op::Fused`], where the
-/// first one's result is a temporary read only by the second: one dispatch instead of two for
-/// the `a - b * c`, `(a - b) * c` chains that residuals are made of. Not across a jump target (a
-/// jump into the pair would skip its first half).
-fn fuse(ops: Vec<Op>, outputs: &[(Slot, Reg)], mutable: &HashSet<Reg>, n_regs: usize) -> Vec<Op> {
-    let mut reads = vec![0u32; n_regs];
-    ops.iter().for_each(|op| op.for_each_read(|r| reads[r as usize] += 1));
-    outputs.iter().for_each(|&(_, r)| reads[r as usize] += 1);
-    let mut is_target = vec![false; ops.len() + 1];
-    for op in &ops {
+/// How many jumps lead to each position (`ops.len() + 1` entries: a jump may target the end).
+fn jump_counts(ops: &[Op]) -> Vec<u32> {
+    let mut counts = vec![0u32; ops.len() + 1];
+    for op in ops {
         if let Some(t) = op.clone().target_mut() {
-            if let Some(flag) = is_target.get_mut(*t as usize) {
-                *flag = true;
+            if let Some(n) = counts.get_mut(*t as usize) {
+                *n += 1;
             }
         }
     }
-    let mut fused = Vec::with_capacity(ops.len());
+    counts
+}
+
+/// How many instructions (and outputs) read each register.
+fn read_counts(ops: &[Op], outputs: &[(Slot, Reg)], n_regs: usize) -> Vec<u32> {
+    let mut reads = vec![0u32; n_regs];
+    ops.iter().for_each(|op| op.for_each_read(|r| reads[r as usize] += 1));
+    outputs.iter().for_each(|&(_, r)| reads[r as usize] += 1);
+    reads
+}
+
+/// Rewrites `ops` front to back: at each position `rule` may replace the next `k` instructions
+/// by `replacement` (`Some((replacement, k))`, an empty replacement deletes them). The rule sees
+/// the jump counts, so it can refuse to merge across a jump target (a jump into the middle of
+/// a merged group would skip its first part). Jump targets are relocated.
+fn rewrite(ops: Vec<Op>, mut rule: impl FnMut(&[Op], usize, &[u32]) -> Option<(Option<Op>, usize)>) -> Vec<Op> {
+    let targets = jump_counts(&ops);
+    let mut out = Vec::with_capacity(ops.len());
     // Position of each old instruction in the new code, for the jump targets.
     let mut moved = vec![0 as Label; ops.len() + 1];
     let mut i = 0;
     while i < ops.len() {
-        moved[i] = fused.len() as Label;
-        let pair = ops.get(i + 1).filter(|_| !is_target[i + 1]).and_then(|next| Some((ops[i].arithmetic()?, next.arithmetic()?)));
-        if let Some(((inner, m, a, b), (outer, dst, x, y))) = pair {
-            let (swap, c) = if x == m { (false, y) } else { (true, x) };
-            let op = Op::fused(inner, outer, swap, dst, a, b, c).filter(|_| reads[m as usize] == 1 && !mutable.contains(&m) && (x == m) != (y == m));
-            if let Some(op) = op {
-                fused.push(op);
-                moved[i + 1] = moved[i];
-                i += 2;
-                continue;
+        moved[i] = out.len() as Label;
+        match rule(&ops, i, &targets) {
+            Some((replacement, k)) if k >= 1 && i + k <= ops.len() => {
+                for m in &mut moved[i..i + k] {
+                    *m = out.len() as Label;
+                }
+                out.extend(replacement);
+                i += k;
+            }
+            _ => {
+                out.push(ops[i]);
+                i += 1;
             }
         }
-        fused.push(ops[i]);
-        i += 1;
     }
-    moved[ops.len()] = fused.len() as Label;
-    for op in &mut fused {
+    moved[ops.len()] = out.len() as Label;
+    for op in &mut out {
         if let Some(t) = op.target_mut() {
             *t = moved.get(*t as usize).copied().unwrap_or(*t);
         }
     }
-    fused
+    out
+}
+
+/// The peephole passes, in order: copies into the instructions that compute their source,
+/// `if` expressions over ready registers into [`Op::IfSelect`], dead copies away, arithmetic
+/// pairs fused. Each keeps every value bit for bit (no reassociation, no fused multiply-add).
+fn optimize(ops: Vec<Op>, outputs: &[(Slot, Reg)], mutable: &HashSet<Reg>, n_regs: usize) -> Vec<Op> {
+    let ops = coalesce_copies(ops, outputs, mutable, n_regs);
+    let ops = select_ifs(ops);
+    let ops = drop_dead_copies(ops);
+    fuse(ops, outputs, mutable, n_regs)
+}
+
+/// `m = f(...); d = m` becomes `d = f(...)` where `m` is a temporary written and read only
+/// there (inlined functions and `if` branches end in such copies into their result register).
+fn coalesce_copies(ops: Vec<Op>, outputs: &[(Slot, Reg)], mutable: &HashSet<Reg>, n_regs: usize) -> Vec<Op> {
+    let reads = read_counts(&ops, outputs, n_regs);
+    let mut writes = vec![0u32; n_regs];
+    ops.iter().for_each(|op| op.written().into_iter().for_each(|r| writes[r as usize] += 1));
+    rewrite(ops, |ops, i, targets| {
+        let (first, Some(&Op::Copy { dst, src })) = (ops[i], ops.get(i + 1)) else { return None };
+        let single = first.written() == Some(src) && writes[src as usize] == 1 && reads[src as usize] == 1 && !mutable.contains(&src);
+        let mut reads_dst = false;
+        first.for_each_read(|r| reads_dst |= r == dst);
+        if !single || reads_dst || targets[i + 1] != 0 || matches!(first, Op::LoopGuard { .. }) {
+            return None;
+        }
+        let mut merged = first;
+        *merged.written_mut()? = dst;
+        Some((Some(merged), 2))
+    })
+}
+
+/// `if c then a else b` over registers already computed, compiled as `jump-if-false; d = a;
+/// jump; d = b`, becomes one [`Op::IfSelect`]. Only where no other jump enters the pattern.
+fn select_ifs(ops: Vec<Op>) -> Vec<Op> {
+    rewrite(ops, |ops, i, targets| {
+        let [Op::JumpIfFalse { cond, target }, Op::Copy { dst, src: a }, Op::Jump { target: end }, Op::Copy { dst: d2, src: b }] = *ops.get(i..i + 4)? else {
+            return None;
+        };
+        let shape = target as usize == i + 3 && end as usize == i + 4 && dst == d2;
+        let entered = targets[i + 1] != 0 || targets[i + 2] != 0 || targets[i + 3] != 1;
+        (shape && !entered).then_some((Some(Op::IfSelect { dst, cond, a, b }), 4))
+    })
+}
+
+/// A copy whose register is written again further on in the same straight-line code, with no
+/// read and no jump between, is never seen (a function's output reset to zero before the body
+/// assigns it): it is dropped.
+fn drop_dead_copies(ops: Vec<Op>) -> Vec<Op> {
+    /// How far to look ahead for the overwrite.
+    const WINDOW: usize = 64;
+    rewrite(ops, |ops, i, _| {
+        let Op::Copy { dst, .. } = ops[i] else { return None };
+        for later in ops.iter().skip(i + 1).take(WINDOW) {
+            let mut read = false;
+            later.for_each_read(|r| read |= r == dst);
+            if read || later.is_jump() {
+                return None;
+            }
+            if later.written() == Some(dst) {
+                return Some((None, 1));
+            }
+        }
+        None
+    })
+}
+
+/// Peephole fusion of two adjacent arithmetic instructions into one fused instruction (see
+/// [`Op::fusion`]), where the first one's result is a temporary read only by the second: one
+/// dispatch instead of two for the `a - b * c`, `(a - b) * c` chains that residuals are made
+/// of. Not across a jump target (a jump into the pair would skip its first half).
+fn fuse(ops: Vec<Op>, outputs: &[(Slot, Reg)], mutable: &HashSet<Reg>, n_regs: usize) -> Vec<Op> {
+    let reads = read_counts(&ops, outputs, n_regs);
+    rewrite(ops, |ops, i, targets| {
+        let next = ops.get(i + 1).filter(|_| targets[i + 1] == 0)?;
+        let ((inner, m, a, b), (outer, dst, x, y)) = (ops[i].arithmetic()?, next.arithmetic()?);
+        let (swap, c) = if x == m { (false, y) } else { (true, x) };
+        let op = Op::fused(inner, outer, swap, dst, a, b, c).filter(|_| reads[m as usize] == 1 && !mutable.contains(&m) && (x == m) != (y == m))?;
+        Some((Some(op), 2))
+    })
 }
 
 /// For each output slot, the input slots its value can depend on: a flow-insensitive data-flow

@@ -50,6 +50,9 @@ use std::sync::Arc;
 /// [`EvalStatus::loop_limit`] set).
 pub const LOOP_LIMIT: u32 = 1_000_000;
 
+/// Directions computed together by [`Tape::eval_with_tangents`].
+pub const LANES: usize = 8;
+
 /// Why an expression could not be compiled.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum TapeError {
@@ -159,7 +162,9 @@ pub struct Workspace {
     /// The tape whose constants are in `values`.
     tape: u64,
     values: Vec<f64>,
-    tangents: Vec<f64>,
+    tangents: Vec<[f64; 1]>,
+    /// The tangents of [`Tape::eval_with_tangents`], `LANES` per register.
+    lanes: Vec<[f64; LANES]>,
     /// Seeds and output values of [`Tape::jacobian`].
     seeds: Vec<f64>,
     outputs: Vec<f64>,
@@ -171,7 +176,8 @@ impl Tape {
         let mut ws = Workspace {
             tape: self.id,
             values: vec![0.0; self.n_regs],
-            tangents: vec![0.0; self.n_regs],
+            tangents: vec![[0.0]; self.n_regs],
+            lanes: vec![[0.0; LANES]; self.n_regs],
             seeds: vec![0.0; self.n_inputs],
             outputs: vec![0.0; self.n_outputs],
         };
@@ -186,9 +192,9 @@ impl Tape {
         ws.tape = self.id;
     }
 
-    /// The instructions.
+    /// The instructions (without the final [`Op::End`]).
     pub fn ops(&self) -> &[Op] {
-        &self.ops
+        &self.ops[..self.ops.len().saturating_sub(1)]
     }
 
     /// Length the input slice must have at least.
@@ -219,14 +225,33 @@ impl Tape {
     /// Checks that every register index is inside the register file: the interpreter relies
     /// on it to index registers without bounds checks. A failure is a compiler bug, reported
     /// as an error rather than risked.
+    ///
+    /// Also checked, for the same reason: the last instruction is [`Op::End`] and the only one
+    /// (so fetching never runs past the tape), every jump target is an instruction, every input
+    /// slot is below [`Tape::n_inputs`] and every output slot below [`Tape::n_outputs`].
     fn validate(&self) -> Result<(), TapeError> {
+        let internal = |what: &str| Err(TapeError::Internal(what.into()));
         let mut ok = true;
         let mut check = |r: Reg| ok &= (r as usize) < self.n_regs;
         self.ops.iter().for_each(|op| op.for_each_register(&mut check));
         self.inputs.iter().for_each(|&(r, _)| check(r));
         self.outputs.iter().for_each(|&(_, r)| check(r));
         self.constants.iter().for_each(|&(r, _)| check(r));
-        if ok { Ok(()) } else { Err(TapeError::Internal("register index outside the register file".into())) }
+        if !ok {
+            return internal("register index outside the register file");
+        }
+        let ends = self.ops.iter().filter(|op| matches!(op, Op::End)).count();
+        if ends != 1 || !matches!(self.ops.last(), Some(Op::End)) {
+            return internal("the tape does not end with its only end instruction");
+        }
+        if self.ops.iter().any(|op| op.clone().target_mut().is_some_and(|t| *t as usize >= self.ops.len())) {
+            return internal("jump target outside the tape");
+        }
+        let slots_ok = self.inputs.iter().all(|&(_, s)| (s as usize) < self.n_inputs) && self.outputs.iter().all(|&(s, _)| (s as usize) < self.n_outputs);
+        if !slots_ok {
+            return internal("input or output slot outside the slices");
+        }
+        Ok(())
     }
 
     /// One instruction per line, with the constants first.
@@ -251,7 +276,7 @@ impl fmt::Display for Tape {
         for &(r, slot) in &self.inputs {
             writeln!(f, "  input r{r} = in[{slot}]")?;
         }
-        for (pc, op) in self.ops.iter().enumerate() {
+        for (pc, op) in self.ops().iter().enumerate() {
             writeln!(f, "{pc:5}: {op}")?;
         }
         for &(slot, r) in &self.outputs {

@@ -67,7 +67,6 @@ fn truth(b: bool) -> f64 {
 
 pub use crate::flat::sign;
 
-
 impl Fn1 {
     #[inline(always)]
     pub fn apply(self, x: f64) -> f64 {
@@ -290,6 +289,16 @@ pub enum Op {
     /// `r[dst] = (r[a] * r[b]) + r[c]`.
     AddMul { dst: Reg, a: Reg, b: Reg, c: Reg },
     PowI { dst: Reg, a: Reg, n: i32 },
+    /// The commonest functions of the vehicle models have their own instructions too, so that
+    /// they cost one dispatch (through [`Op::Unary`] / [`Op::Binary`] they cost two: the
+    /// instruction, then the function). [`Op::unary`] and [`Op::binary`] choose the encoding.
+    Neg { dst: Reg, a: Reg },
+    Sqrt { dst: Reg, a: Reg },
+    Exp { dst: Reg, a: Reg },
+    Abs { dst: Reg, a: Reg },
+    Pow { dst: Reg, a: Reg, b: Reg },
+    Min { dst: Reg, a: Reg, b: Reg },
+    Max { dst: Reg, a: Reg, b: Reg },
     Unary { f: Fn1, dst: Reg, a: Reg },
     Binary { f: Fn2, dst: Reg, a: Reg, b: Reg },
     /// `r[dst] = r[args + k - 1]` for `k = round(r[index])` clamped to `1..=n`; an index outside
@@ -311,6 +320,14 @@ pub enum Op {
     ForTest { var: Reg, step: Reg, stop: Reg, exit: Label },
     /// A false `r[cond]` records the failed assertion `message` (evaluation goes on).
     Assert { cond: Reg, message: u32 },
+    /// `r[dst] = r[a]` if `r[cond]` is nonzero (true), else `r[b]`: an `if` expression whose
+    /// branches are registers already computed (one instruction instead of a jump, a copy, a
+    /// jump and a copy). Both branches being plain registers, nothing is evaluated that the
+    /// jumps would have skipped.
+    IfSelect { dst: Reg, cond: Reg, a: Reg, b: Reg },
+    /// The last instruction of every tape (only there): the interpreter stops on it, so it
+    /// fetches instructions without checking the program counter against the tape's length.
+    End,
 }
 
 impl Op {
@@ -331,12 +348,103 @@ impl Op {
             | DivMul { dst, .. }
             | AddMul { dst, .. }
             | PowI { dst, .. }
+            | Neg { dst, .. }
+            | Sqrt { dst, .. }
+            | Exp { dst, .. }
+            | Abs { dst, .. }
+            | Pow { dst, .. }
+            | Min { dst, .. }
+            | Max { dst, .. }
             | Unary { dst, .. }
             | Binary { dst, .. }
             | Select { dst, .. }
-            | Table { dst, .. } => Some(dst),
+            | Table { dst, .. }
+            | IfSelect { dst, .. } => Some(dst),
             LoopGuard { counter, .. } => Some(counter),
-            Jump { .. } | JumpIfFalse { .. } | ForCheck { .. } | ForTest { .. } | Assert { .. } => None,
+            Jump { .. } | JumpIfFalse { .. } | ForCheck { .. } | ForTest { .. } | Assert { .. } | End => None,
+        }
+    }
+
+    /// The register this instruction writes, to retarget it (the compiler's copy coalescing).
+    pub(crate) fn written_mut(&mut self) -> Option<&mut Reg> {
+        use Op::*;
+        match self {
+            Copy { dst, .. }
+            | Add { dst, .. }
+            | Sub { dst, .. }
+            | Mul { dst, .. }
+            | Div { dst, .. }
+            | SubMul { dst, .. }
+            | SubDiv { dst, .. }
+            | SubSub { dst, .. }
+            | MulSub { dst, .. }
+            | MulMul { dst, .. }
+            | DivMul { dst, .. }
+            | AddMul { dst, .. }
+            | PowI { dst, .. }
+            | Neg { dst, .. }
+            | Sqrt { dst, .. }
+            | Exp { dst, .. }
+            | Abs { dst, .. }
+            | Pow { dst, .. }
+            | Min { dst, .. }
+            | Max { dst, .. }
+            | Unary { dst, .. }
+            | Binary { dst, .. }
+            | Select { dst, .. }
+            | Table { dst, .. }
+            | IfSelect { dst, .. } => Some(dst),
+            LoopGuard { counter, .. } => Some(counter),
+            Jump { .. } | JumpIfFalse { .. } | ForCheck { .. } | ForTest { .. } | Assert { .. } | End => None,
+        }
+    }
+
+    /// The instruction for `r[dst] = f(r[a])`: a dedicated one for the common functions.
+    pub fn unary(f: Fn1, dst: Reg, a: Reg) -> Op {
+        match f {
+            Fn1::Neg => Op::Neg { dst, a },
+            Fn1::Sqrt => Op::Sqrt { dst, a },
+            Fn1::Exp => Op::Exp { dst, a },
+            Fn1::Abs => Op::Abs { dst, a },
+            _ => Op::Unary { f, dst, a },
+        }
+    }
+
+    /// The instruction for `r[dst] = f(r[a], r[b])`: a dedicated one for arithmetic and the
+    /// common functions.
+    pub fn binary(f: Fn2, dst: Reg, a: Reg, b: Reg) -> Op {
+        match f {
+            Fn2::Add => Op::Add { dst, a, b },
+            Fn2::Sub => Op::Sub { dst, a, b },
+            Fn2::Mul => Op::Mul { dst, a, b },
+            Fn2::Div => Op::Div { dst, a, b },
+            Fn2::Pow => Op::Pow { dst, a, b },
+            Fn2::Min => Op::Min { dst, a, b },
+            Fn2::Max => Op::Max { dst, a, b },
+            _ => Op::Binary { f, dst, a, b },
+        }
+    }
+
+    /// `(f, dst, a)` of a one-argument function, however encoded.
+    pub fn as_unary(&self) -> Option<(Fn1, Reg, Reg)> {
+        match *self {
+            Op::Neg { dst, a } => Some((Fn1::Neg, dst, a)),
+            Op::Sqrt { dst, a } => Some((Fn1::Sqrt, dst, a)),
+            Op::Exp { dst, a } => Some((Fn1::Exp, dst, a)),
+            Op::Abs { dst, a } => Some((Fn1::Abs, dst, a)),
+            Op::Unary { f, dst, a } => Some((f, dst, a)),
+            _ => None,
+        }
+    }
+
+    /// `(f, dst, a, b)` of a two-argument function, however encoded (the arithmetic included).
+    pub fn as_binary(&self) -> Option<(Fn2, Reg, Reg, Reg)> {
+        match *self {
+            Op::Pow { dst, a, b } => Some((Fn2::Pow, dst, a, b)),
+            Op::Min { dst, a, b } => Some((Fn2::Min, dst, a, b)),
+            Op::Max { dst, a, b } => Some((Fn2::Max, dst, a, b)),
+            Op::Binary { f, dst, a, b } => Some((f, dst, a, b)),
+            _ => self.arithmetic(),
         }
     }
 
@@ -346,7 +454,15 @@ impl Op {
         use Op::*;
         match *self {
             Copy { src, .. } => f(src),
-            Add { a, b, .. } | Sub { a, b, .. } | Mul { a, b, .. } | Div { a, b, .. } | Binary { a, b, .. } => {
+            Add { a, b, .. }
+            | Sub { a, b, .. }
+            | Mul { a, b, .. }
+            | Div { a, b, .. }
+            | Pow { a, b, .. }
+            | Min { a, b, .. }
+            | Max { a, b, .. }
+            | Binary { a, b, .. }
+            | IfSelect { a, b, .. } => {
                 f(a);
                 f(b)
             }
@@ -357,9 +473,9 @@ impl Op {
             | MulMul { a, b, c, .. }
             | DivMul { a, b, c, .. }
             | AddMul { a, b, c, .. } => [a, b, c].into_iter().for_each(f),
-            PowI { a, .. } | Unary { a, .. } => f(a),
+            PowI { a, .. } | Neg { a, .. } | Sqrt { a, .. } | Exp { a, .. } | Abs { a, .. } | Unary { a, .. } => f(a),
             Select { args, n, .. } | Table { args, n, .. } => (args..args + n).for_each(f),
-            Jump { .. } | JumpIfFalse { .. } | LoopGuard { .. } | ForCheck { .. } | ForTest { .. } | Assert { .. } => {}
+            Jump { .. } | JumpIfFalse { .. } | LoopGuard { .. } | ForCheck { .. } | ForTest { .. } | Assert { .. } | End => {}
         }
     }
 
@@ -369,7 +485,7 @@ impl Op {
         self.for_each_data_input(&mut f);
         match *self {
             Select { index, .. } => f(index),
-            JumpIfFalse { cond, .. } | Assert { cond, .. } => f(cond),
+            JumpIfFalse { cond, .. } | Assert { cond, .. } | IfSelect { cond, .. } => f(cond),
             LoopGuard { counter, .. } => f(counter),
             ForCheck { step, .. } => f(step),
             ForTest { var, step, stop, .. } => [var, step, stop].into_iter().for_each(f),
@@ -427,6 +543,12 @@ impl Op {
         }
     }
 
+    /// Whether the instruction may transfer control elsewhere than the next one.
+    pub(crate) fn is_jump(&self) -> bool {
+        use Op::*;
+        matches!(self, Jump { .. } | JumpIfFalse { .. } | LoopGuard { .. } | ForCheck { .. } | ForTest { .. } | End)
+    }
+
     /// Jump target, for relocation.
     pub(crate) fn target_mut(&mut self) -> Option<&mut Label> {
         use Op::*;
@@ -456,8 +578,14 @@ impl fmt::Display for Op {
                 }
             }
             PowI { dst, a, n } => write!(f, "r{dst} = powi r{a}, {n}"),
-            Unary { f: func, dst, a } => write!(f, "r{dst} = {} r{a}", func.name()),
-            Binary { f: func, dst, a, b } => write!(f, "r{dst} = {} r{a}, r{b}", func.name()),
+            Neg { .. } | Sqrt { .. } | Exp { .. } | Abs { .. } | Unary { .. } => {
+                let Some((func, dst, a)) = self.as_unary() else { return Ok(()) };
+                write!(f, "r{dst} = {} r{a}", func.name())
+            }
+            Pow { .. } | Min { .. } | Max { .. } | Binary { .. } => {
+                let Some((func, dst, a, b)) = self.as_binary() else { return Ok(()) };
+                write!(f, "r{dst} = {} r{a}, r{b}", func.name())
+            }
             Select { dst, index, args, n } => write!(f, "r{dst} = select r{index} of r{args}..r{}", args + n),
             Table { dst, table, args, n } => write!(f, "r{dst} = table{table}(r{args}..r{})", args + n),
             Jump { target } => write!(f, "jump {target}"),
@@ -466,6 +594,8 @@ impl fmt::Display for Op {
             ForCheck { step, exit } => write!(f, "check step r{step}, exit {exit} if zero"),
             ForTest { var, step, stop, exit } => write!(f, "jump {exit} if r{var} past r{stop} by step r{step}"),
             Assert { cond, message } => write!(f, "assert r{cond}, message {message}"),
+            IfSelect { dst, cond, a, b } => write!(f, "r{dst} = if r{cond} then r{a} else r{b}"),
+            End => write!(f, "end"),
         }
     }
 }
