@@ -16,7 +16,7 @@ mod support;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use hyb_lang::flat::{Builtin, VarKind};
-use hyb_lang::tape::{compile_residuals, SlotLayout};
+use hyb_lang::tape::{compile_residuals, SlotLayout, LANES};
 use std::hint::black_box;
 use std::ops::{Add, Div, Mul, Sub};
 use support::*;
@@ -236,6 +236,20 @@ fn bench(c: &mut Criterion) {
     let mut tangents = vec![0.0; N_RESIDUALS];
     c.bench_function("residuals/tape_with_tangent", |bench| {
         bench.iter(|| tape.eval_with_tangent(black_box(&x), black_box(&seeds), &mut on_tape, &mut tangents, &mut ws))
+    });
+    // LANES directions in one pass (the Jacobian's colour groups), against as many single sweeps.
+    let lane_seeds: Vec<[f64; LANES]> = (0..N_INPUTS).map(|i| std::array::from_fn(|l| if i == T + l { 1.0 } else { 0.0 })).collect();
+    let mut lane_tangents = vec![[0.0; LANES]; N_RESIDUALS];
+    c.bench_function("residuals/tape_with_tangents_8_lanes", |bench| {
+        bench.iter(|| tape.eval_with_tangents(black_box(&x), black_box(&lane_seeds), &mut on_tape, &mut lane_tangents, &mut ws))
+    });
+    let single_seeds: Vec<Vec<f64>> = (0..LANES).map(|l| lane_seeds.iter().map(|s| s[l]).collect()).collect();
+    c.bench_function("residuals/tape_with_tangent_8_times", |bench| {
+        bench.iter(|| {
+            for seeds in &single_seeds {
+                let _ = tape.eval_with_tangent(black_box(&x), black_box(seeds), &mut on_tape, &mut tangents, &mut ws);
+            }
+        })
     });
     let equations = m.model.equations.clone();
     c.bench_function("compile", |bench| bench.iter(|| compile_residuals(black_box(&equations), &slots, &m.model)));

@@ -6,7 +6,7 @@
 mod support;
 
 use hyb_lang::flat::{Builtin, Expr, FlatModel, FunctionId, VarId};
-use hyb_lang::tape::{compile_algorithm, compile_outputs, compile_residuals, EvalStatus, Op, SlotLayout, Tape, TapeError, LOOP_LIMIT};
+use hyb_lang::tape::{compile_algorithm, compile_outputs, compile_residuals, EvalStatus, Op, SlotLayout, Tape, TapeError, LANES, LOOP_LIMIT};
 use support::*;
 
 /// A model with variables `x` (slot 0) and `y` (slot 1).
@@ -491,6 +491,34 @@ fn check_tangents(tape: &Tape, inputs: &[f64], what: &str) {
         assert!(tape.eval_with_tangent(inputs, &seeds, &mut out, &mut tan, &mut ws).is_ok());
         assert_eq!(tan, jac[j * n_out..(j + 1) * n_out]);
     }
+    check_lanes(tape, inputs, what);
+}
+
+/// [`Tape::eval_with_tangents`] against [`Tape::eval_with_tangent`], lane by lane, bit for bit:
+/// lane `l` seeds input `l mod n` with 1 and input `(l + 1) mod n` with -0.5 (mixed seeds, so
+/// that the sums of the chain rule are exercised too).
+fn check_lanes(tape: &Tape, inputs: &[f64], what: &str) {
+    let (n_in, n_out) = (tape.n_inputs(), tape.n_outputs());
+    if n_in == 0 {
+        return;
+    }
+    let mut ws = tape.workspace();
+    let mut seeds = vec![[0.0; LANES]; n_in];
+    for l in 0..LANES {
+        seeds[l % n_in][l] += 1.0;
+        seeds[(l + 1) % n_in][l] -= 0.5;
+    }
+    let (mut values, mut lanes) = (vec![0.0; n_out], vec![[0.0; LANES]; n_out]);
+    let status = tape.eval_with_tangents(inputs, &seeds, &mut values, &mut lanes, &mut ws);
+    for l in 0..LANES {
+        let one: Vec<f64> = seeds.iter().map(|s| s[l]).collect();
+        let (mut out, mut tan) = (vec![0.0; n_out], vec![0.0; n_out]);
+        assert_eq!(tape.eval_with_tangent(inputs, &one, &mut out, &mut tan, &mut ws), status, "{what}");
+        for k in 0..n_out {
+            assert_eq!(values[k].to_bits(), out[k].to_bits(), "{what}: value {k}");
+            assert_eq!(lanes[k][l].to_bits(), tan[k].to_bits(), "{what}: lane {l} of output {k}: {} vs {}", lanes[k][l], tan[k]);
+        }
+    }
 }
 
 #[test]
@@ -628,4 +656,38 @@ fn fused_arithmetic_keeps_values_and_tangents() {
     // A shared intermediate is not fused away.
     let tape = compile(&[v(xs[2]) - v(xs[0]) * v(xs[1]), v(xs[0]) * v(xs[1])], &slots, &m.model);
     assert_eq!(tape.ops().len(), 2);
+}
+
+#[test]
+fn if_over_ready_registers_is_one_select_instruction() {
+    let (m, x, y, slots) = xy();
+    // `if x > 0 then y else x`: both branches are input registers; NaN compares false.
+    let tape = compile(&[if_(v(x).gt(c(0.0)), v(y), v(x))], &slots, &m.model);
+    assert_eq!(tape.ops().len(), 2, "a comparison and the select:\n{tape}");
+    assert!(matches!(tape.ops()[1], Op::IfSelect { .. }), "{tape}");
+    for (p, q, want) in [(1.0, 2.0, 2.0), (-1.0, 2.0, -1.0), (0.0, 2.0, 0.0), (f64::NAN, 2.0, f64::NAN)] {
+        assert!(same(run(&tape, &[p, q]).0[0], want), "x = {p}");
+    }
+    // The tangent follows the branch taken: d/dx is 0 and d/dy 1 for x > 0, the reverse below.
+    check_tangents(&tape, &[1.0, 2.0], "select, then");
+    check_tangents(&tape, &[-1.0, 2.0], "select, else");
+}
+
+#[test]
+fn branch_results_are_computed_in_place_and_dead_resets_dropped() {
+    let (mut m, x, y, slots) = xy();
+    // A branch computing its value writes the `if`'s register directly (no copy after it).
+    let tape = compile(&[if_(v(x).gt(c(0.0)), v(x) * v(y), v(x) / v(y))], &slots, &m.model);
+    assert!(!tape.ops().iter().any(|op| matches!(op, Op::Copy { .. })), "{tape}");
+    assert_eq!(run(&tape, &[3.0, 2.0]).0[0], 6.0);
+    assert_eq!(run(&tape, &[-3.0, 2.0]).0[0], -1.5);
+    check_tangents(&tape, &[3.0, 2.0], "branch in place, then");
+    check_tangents(&tape, &[-3.0, 2.0], "branch in place, else");
+    // An inlined function resets its output to zero, then assigns it: the reset is dead and
+    // the assignment lands in the computing instruction, so no copy is left.
+    let f = m.function("square_plus", &["u", "w"], &["r"], &[], vec![set_local(2, local(0) * local(0) + local(1))]);
+    let tape = compile(&[call(f, vec![v(x), v(y)])], &slots, &m.model);
+    assert!(!tape.ops().iter().any(|op| matches!(op, Op::Copy { .. })), "{tape}");
+    assert_eq!(run(&tape, &[3.0, 0.5]).0[0], 9.5);
+    check_tangents(&tape, &[3.0, 0.5], "inlined function");
 }

@@ -5,9 +5,12 @@
 //! seeded together and separated afterwards by the sparsity pattern (Curtis, Powell and Reid,
 //! "On the estimation of sparse Jacobian matrices", 1974), with the columns grouped by greedy
 //! distance-2 colouring. Seeding `z_j` with 1 and `z'_j` with `cj` gives the column of the
-//! iteration matrix in the same sweep, so a matrix costs one sweep per group.
+//! iteration matrix in the same sweep, so a matrix costs one sweep per group. The sweeps run
+//! [`LANES`] groups at a time ([`Tape::eval_with_tangents`]: one pass over the tape computes the
+//! values once and a tangent per group), which gives the same matrix bit for bit as one pass
+//! per group.
 
-use crate::tape::{EvalStatus, Slot, Tape, Workspace};
+use crate::tape::{EvalStatus, Slot, Tape, Workspace, LANES};
 
 #[derive(Clone, Debug)]
 pub(super) struct ColoredJacobian {
@@ -18,9 +21,10 @@ pub(super) struct ColoredJacobian {
     z_start: usize,
     zp_start: usize,
     n_states: usize,
-    seeds: Vec<f64>,
+    /// Lane `l` of a pass seeds the columns of group `pass * LANES + l`.
+    seeds: Vec<[f64; LANES]>,
     values: Vec<f64>,
-    tangents: Vec<f64>,
+    tangents: Vec<[f64; LANES]>,
 }
 
 impl ColoredJacobian {
@@ -74,13 +78,13 @@ impl ColoredJacobian {
             z_start,
             zp_start,
             n_states,
-            seeds: vec![0.0; tape.n_inputs()],
+            seeds: vec![[0.0; LANES]; tape.n_inputs()],
             values: vec![0.0; tape.n_outputs()],
-            tangents: vec![0.0; tape.n_outputs()],
+            tangents: vec![[0.0; LANES]; tape.n_outputs()],
         }
     }
 
-    /// Number of tangent sweeps per matrix.
+    /// Number of tangent sweeps per matrix (column groups; [`LANES`] of them share a pass).
     pub(super) fn sweeps(&self) -> usize {
         self.groups.len()
     }
@@ -91,25 +95,86 @@ impl ColoredJacobian {
         let n = self.rows.len();
         jac[..n * n].iter_mut().for_each(|x| *x = 0.0);
         let mut status = EvalStatus::default();
-        for group in &self.groups {
-            for &j in group {
-                self.seeds[self.z_start + j] = 1.0;
-                if j < self.n_states {
-                    self.seeds[self.zp_start + j] = cj;
-                }
-            }
-            let s = tape.eval_with_tangent(inputs, &self.seeds, &mut self.values, &mut self.tangents, ws);
+        let (z, zp, n_states) = (self.z_start, self.zp_start, self.n_states);
+        let Self { groups, rows, seeds, values, tangents, .. } = self;
+        for pass in groups.chunks(LANES) {
+            seed(seeds, pass, z, zp, n_states, (1.0, cj));
+            let s = tape.eval_with_tangents(inputs, seeds, values, tangents, ws);
             status = status.combine(s);
-            for &j in group {
-                self.seeds[self.z_start + j] = 0.0;
-                if j < self.n_states {
-                    self.seeds[self.zp_start + j] = 0.0;
-                }
-                for &i in &self.rows[j] {
-                    jac[j * n + i] = self.tangents[i];
+            seed(seeds, pass, z, zp, n_states, (0.0, 0.0));
+            for (lane, group) in pass.iter().enumerate() {
+                for &j in group {
+                    for &i in &rows[j] {
+                        jac[j * n + i] = tangents[i][lane];
+                    }
                 }
             }
         }
         status
+    }
+}
+
+/// Seeds lane `l` with the columns of `pass[l]`: `z_j` (slot `z + j`) with `value.0` and, for the
+/// states, `z'_j` (slot `zp + j`) with `value.1`.
+fn seed(seeds: &mut [[f64; LANES]], pass: &[Vec<usize>], z: usize, zp: usize, n_states: usize, value: (f64, f64)) {
+    for (lane, group) in pass.iter().enumerate() {
+        for &j in group {
+            seeds[z + j][lane] = value.0;
+            if j < n_states {
+                seeds[zp + j][lane] = value.1;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flat::{BinaryOp, Expr, FlatModel, VarId};
+    use crate::tape::{compile_outputs, SlotLayout};
+
+    /// `F_i = sum_j (i + j + 1) z_j^2 + (i + 1) z'_i`: every row reads every `z_j`, so each
+    /// column is a group of its own and the `LANES + 3` groups take two passes, the second
+    /// one partly filled.
+    #[test]
+    fn passes_of_lanes_match_one_sweep_per_group_and_the_closed_form() {
+        let n = LANES + 3;
+        let z: Vec<VarId> = (0..n as u32).map(VarId).collect();
+        let (z_start, zp_start) = (1, 1 + n);
+        let slots = SlotLayout::new().with_vars(z_start as u32, z.iter().copied()).with_ders(zp_start as u32, z.iter().copied());
+        let mul = |a: Expr, b: Expr| Expr::binary(BinaryOp::Mul, a, b);
+        let residuals: Vec<Expr> = (0..n)
+            .map(|i| {
+                let der = mul(Expr::Const((i + 1) as f64), Expr::Der(z[i]));
+                (0..n).fold(der, |sum, j| Expr::binary(BinaryOp::Add, sum, mul(Expr::Const((i + j + 1) as f64), mul(Expr::Var(z[j]), Expr::Var(z[j])))))
+            })
+            .collect();
+        let tape = compile_outputs(&residuals, &slots, &FlatModel::default()).expect("compiles");
+        let mut colored = ColoredJacobian::new(&tape, n, n, z_start, zp_start);
+        assert_eq!(colored.sweeps(), n);
+        let mut inputs = vec![0.0; tape.n_inputs()];
+        for j in 0..n {
+            inputs[z_start + j] = 0.3 + 0.1 * j as f64;
+            inputs[zp_start + j] = -0.2 * j as f64;
+        }
+        let cj = 37.5;
+        let mut ws = tape.workspace();
+        let mut jac = vec![f64::NAN; n * n];
+        assert!(colored.iteration_matrix(&tape, &inputs, cj, &mut jac, &mut ws).is_ok());
+        // Reference 1, the closed form: dF_i/dz_j = 2 (i + j + 1) z_j, plus cj (i + 1) on the diagonal.
+        // Reference 2, what one tangent sweep per column gives (the colouring without lanes), bit for bit.
+        let (mut values, mut tangents) = (vec![0.0; n], vec![0.0; n]);
+        for j in 0..n {
+            let mut seeds = vec![0.0; tape.n_inputs()];
+            seeds[z_start + j] = 1.0;
+            seeds[zp_start + j] = cj;
+            assert!(tape.eval_with_tangent(&inputs, &seeds, &mut values, &mut tangents, &mut ws).is_ok());
+            for i in 0..n {
+                let exact = 2.0 * (i + j + 1) as f64 * inputs[z_start + j] + if i == j { cj * (i + 1) as f64 } else { 0.0 };
+                let got = jac[j * n + i];
+                assert!((got - exact).abs() <= 1e-12 * exact.abs(), "({i}, {j}): {got} vs {exact}");
+                assert_eq!(got.to_bits(), tangents[i].to_bits(), "({i}, {j})");
+            }
+        }
     }
 }
