@@ -230,6 +230,14 @@ fn bench(c: &mut Criterion) {
         assert!((a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1.0), "residual {k}: tape {a}, native {b}");
     }
 
+    let (native_min, tape_min) = (
+        min_time(|| native_residuals(black_box(&x), black_box(&mut native))),
+        min_time(|| {
+            let _ = tape.eval(black_box(&x), black_box(&mut on_tape), &mut ws);
+        }),
+    );
+    println!("min over {ROUNDS} rounds of {BATCH} calls: native {native_min:.1} ns, tape {tape_min:.1} ns ({:.2}x)", tape_min / native_min);
+
     c.bench_function("residuals/native", |bench| bench.iter(|| native_residuals(black_box(&x), black_box(&mut native))));
     c.bench_function("residuals/tape", |bench| bench.iter(|| tape.eval(black_box(&x), black_box(&mut on_tape), &mut ws)));
     let seeds: Vec<f64> = (0..N_INPUTS).map(|i| if i == T { 1.0 } else { 0.0 }).collect();
@@ -251,8 +259,33 @@ fn bench(c: &mut Criterion) {
             }
         })
     });
+    let one = min_time(|| {
+        let _ = tape.eval_with_tangent(black_box(&x), black_box(&single_seeds[0]), &mut on_tape, &mut tangents, &mut ws);
+    });
+    let eight = min_time(|| {
+        let _ = tape.eval_with_tangents(black_box(&x), black_box(&lane_seeds), &mut on_tape, &mut lane_tangents, &mut ws);
+    });
+    println!("min over {ROUNDS} rounds of {BATCH} calls: one tangent {one:.1} ns ({:.2}x the values), {LANES} lanes {eight:.1} ns ({:.2}x)", one / tape_min, eight / tape_min);
     let equations = m.model.equations.clone();
     c.bench_function("compile", |bench| bench.iter(|| compile_residuals(black_box(&equations), &slots, &m.model)));
+}
+
+const ROUNDS: u32 = 300;
+const BATCH: u32 = 1000;
+
+/// The least mean time per call over `ROUNDS` batches of `BATCH` calls, in ns: on a machine
+/// shared with other jobs the minimum is far steadier than criterion's mean (which the other
+/// jobs inflate), so the ratios are read from it.
+fn min_time(mut f: impl FnMut()) -> f64 {
+    let mut best = f64::INFINITY;
+    for _ in 0..ROUNDS {
+        let started = std::time::Instant::now();
+        for _ in 0..BATCH {
+            f();
+        }
+        best = best.min(started.elapsed().as_secs_f64() / BATCH as f64);
+    }
+    best * 1e9
 }
 
 criterion_group!(benches, bench);
