@@ -19,18 +19,29 @@
 //! - Algorithms: see [`compile_algorithm`].
 //!
 //! # Speed
-//! The compiler hash-conses identical subtrees, folds constants, and fuses adjacent arithmetic
-//! pairs with a single-use intermediate into three-operand instructions (`c - a * b`, ...).
-//! Inputs are copied into their registers before the first instruction and outputs out after
-//! the last, outside the dispatch loop. The loop indexes registers without bounds checks: every
-//! register index is checked once when the tape is built (`Tape::validate`) and the workspace's
-//! size on every call. On the benchmark model (`lang/benches/tape.rs`) a residual evaluation
-//! costs about 4 to 5 times the hand-written Rust; the remaining cost is one dispatch and a
-//! round trip through memory per instruction, which only native code generation would remove.
+//! The compiler hash-conses identical subtrees, folds constants, and then rewrites the code
+//! with peephole passes that keep every value bit for bit: a copy of a temporary into the
+//! register of an `if` or of a function result is merged into the instruction computing it; an
+//! `if` expression over ready registers becomes one [`Op::IfSelect`]; a copy overwritten before
+//! any read (a function output's reset) is dropped; adjacent arithmetic pairs with a
+//! single-use intermediate become three-operand instructions (`c - a * b`, ...). The commonest
+//! functions (neg, sqrt, exp, abs, pow, min, max) have their own instructions, so that every
+//! instruction costs one dispatch. Inputs are copied into their registers before the first
+//! instruction and outputs out after the last, outside the dispatch loop. The loop fetches
+//! instructions and indexes registers and slots without bounds checks: [`Tape::validate`]
+//! checks every index and jump target once when the tape is built, the tape ends with
+//! [`Op::End`], and the entry points check the slices' and the workspace's sizes on every call.
+//! On the benchmark model (`lang/benches/tape.rs`) a residual evaluation costs about 3 times
+//! the hand-written Rust (2.3x to 3.2x measured, 4.6x before these passes); what remains is
+//! one dispatch and a round trip through memory per instruction, which only native code
+//! generation would remove. Evaluation is behind the three entry points `eval`,
+//! `eval_with_tangent` and `eval_with_tangents`, which a code generator can take over.
 //!
 //! # Derivatives
 //! [`Tape::eval_with_tangent`] runs forward-mode AD over the same instructions (one directional
-//! derivative per run); [`Tape::jacobian`] assembles dense Jacobian columns from it, and
+//! derivative per run), [`Tape::eval_with_tangents`] [`LANES`] directions per run (the values
+//! and each instruction's derivative factors computed once; lane by lane the same numbers bit for
+//! bit); [`Tape::jacobian`] assembles dense Jacobian columns from single sweeps, and
 //! [`Tape::dependencies`] gives the sparsity pattern (which input slots each output depends on).
 
 mod compile;
@@ -286,5 +297,49 @@ impl fmt::Display for Tape {
             writeln!(f, "  message {k}: {m:?}")?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flat::{BinaryOp, Expr, FlatModel, VarId};
+
+    /// `x * y + x` over slots 0 and 1: a tape with a register file, inputs, an output and `End`.
+    fn small_tape() -> Tape {
+        let (x, y) = (Expr::Var(VarId(0)), Expr::Var(VarId(1)));
+        let e = Expr::binary(BinaryOp::Add, Expr::binary(BinaryOp::Mul, x.clone(), y), x);
+        let slots = SlotLayout::new().with_vars(0, [VarId(0), VarId(1)]);
+        compile_outputs(&[e], &slots, &FlatModel::default()).expect("compiles")
+    }
+
+    /// The interpreter's unchecked accesses rely on `validate`: each broken invariant is refused.
+    #[test]
+    fn validation_refuses_what_the_interpreter_may_not_meet() {
+        let tape = small_tape();
+        assert!(tape.validate().is_ok());
+        assert!(matches!(tape.ops.last(), Some(Op::End)));
+        let refused = |change: &dyn Fn(&mut Tape)| {
+            let mut t = tape.clone();
+            change(&mut t);
+            matches!(t.validate(), Err(TapeError::Internal(_)))
+        };
+        assert!(refused(&|t| {
+            t.ops.pop();
+        }));
+        assert!(refused(&|t| t.ops.insert(0, Op::End)));
+        assert!(refused(&|t| t.ops.insert(0, Op::Jump { target: 99 })));
+        assert!(refused(&|t| t.ops.insert(0, Op::Copy { dst: t.n_regs as Reg, src: 0 })));
+        assert!(refused(&|t| t.inputs.push((0, t.n_inputs as Slot))));
+        assert!(refused(&|t| t.outputs.push((t.n_outputs as Slot, 0))));
+        assert!(refused(&|t| t.constants.push((t.n_regs as Reg, 1.0))));
+        // A workspace of another tape's size is refused at run time, not read out of bounds.
+        let other = compile_outputs(&[Expr::Const(1.0)], &SlotLayout::new(), &FlatModel::default()).expect("compiles");
+        let mut ws = other.workspace();
+        let mut out = [0.0];
+        assert!(tape.eval(&[2.0, 3.0], &mut out, &mut ws).bad_length());
+        let mut ws = tape.workspace();
+        assert!(tape.eval(&[2.0, 3.0], &mut out, &mut ws).is_ok());
+        assert_eq!(out[0], 2.0 * 3.0 + 2.0);
     }
 }
