@@ -33,6 +33,19 @@ impl Dims {
     }
 }
 
+/// The problem's nominal magnitudes ([`DaeProblem::nominal`]), with any value
+/// that is not positive and finite taken as 1.
+pub(crate) fn nominal_of<P: DaeProblem + ?Sized>(problem: &P) -> Vec<f64> {
+    let mut nominal = vec![1.0; problem.dims().len()];
+    problem.nominal(&mut nominal);
+    for x in &mut nominal {
+        if !(x.is_finite() && *x > 0.0) {
+            *x = 1.0;
+        }
+    }
+    nominal
+}
+
 /// A model: the fully implicit differential-algebraic system
 ///
 /// ```text
@@ -86,6 +99,32 @@ pub trait DaeProblem {
     fn jacobian(&mut self, t: f64, z: &[f64], zp: &[f64], cj: f64, jac: MatMut<'_, f64>) -> bool {
         let _ = (t, z, zp, cj, jac);
         false
+    }
+
+    /// Writes the consistent-initialization matrix `[∂F/∂x' | ∂F/∂y]` (columns
+    /// of the states: `∂F/∂x'`; of the others: `∂F/∂y`) into `jac` (zeroed
+    /// before the call) and returns `true`, or returns `false` when the problem
+    /// does not provide it; the integrator then combines two
+    /// [`jacobian`](Self::jacobian) calls (or differences).
+    fn initialization_jacobian(&mut self, t: f64, z: &[f64], zp: &[f64], jac: MatMut<'_, f64>) -> bool {
+        let _ = (t, z, zp, jac);
+        false
+    }
+
+    /// Nominal magnitudes of the components of `z` (all 1 on entry, the
+    /// default): the absolute tolerance of component `i` is `atol *
+    /// nominal[i]` (Modelica's `nominal` attribute). Values must be positive
+    /// and finite.
+    fn nominal(&self, nominal: &mut [f64]) {
+        let _ = nominal;
+    }
+
+    /// The structural pattern of the matrices above: for each column `j`, the
+    /// rows whose residual can depend on `z_j` or `z'_j`. Entries outside it
+    /// must be zero. With a pattern, large sparse matrices are factored by a
+    /// sparse LU; `None` (the default) keeps the dense LU.
+    fn jacobian_pattern(&self) -> Option<Vec<Vec<usize>>> {
+        None
     }
 
     /// Which components of `z` the local error test weighs (`mask`, all true on

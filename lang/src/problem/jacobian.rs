@@ -84,24 +84,32 @@ impl ColoredJacobian {
         }
     }
 
+    /// The rows each column can reach.
+    pub(super) fn pattern(&self) -> &[Vec<usize>] {
+        &self.rows
+    }
+
     /// Number of tangent sweeps per matrix (column groups; [`LANES`] of them share a pass).
     pub(super) fn sweeps(&self) -> usize {
         self.groups.len()
     }
 
-    /// Writes `dF/dz + cj dF/dz'` of the tape's outputs, column-major `n x n`, into `jac`.
+    /// Writes the matrix whose column `j` is `a_j dF/dz_j + b_j dF/dz'_j`, `(a_j, b_j) =
+    /// seed(j)` (`z'_j` only for states), of the tape's outputs, column-major `n x n`, into
+    /// `jac`: `(1, cj)` for every column gives the iteration matrix `dF/dz + cj dF/dz'`, `(0, 1)`
+    /// for states and `(1, 0)` for the others the initialization matrix `[dF/dx' | dF/dy]`.
     /// Allocates nothing; the statuses of the sweeps are combined.
-    pub(super) fn iteration_matrix(&mut self, tape: &Tape, inputs: &[f64], cj: f64, jac: &mut [f64], ws: &mut Workspace) -> EvalStatus {
+    pub(super) fn matrix(&mut self, tape: &Tape, inputs: &[f64], seed: impl Fn(usize) -> (f64, f64), jac: &mut [f64], ws: &mut Workspace) -> EvalStatus {
         let n = self.rows.len();
         jac[..n * n].iter_mut().for_each(|x| *x = 0.0);
         let mut status = EvalStatus::default();
         let (z, zp, n_states) = (self.z_start, self.zp_start, self.n_states);
         let Self { groups, rows, seeds, values, tangents, .. } = self;
         for pass in groups.chunks(LANES) {
-            seed(seeds, pass, z, zp, n_states, (1.0, cj));
+            set_seeds(seeds, pass, z, zp, n_states, &seed);
             let s = tape.eval_with_tangents(inputs, seeds, values, tangents, ws);
             status = status.combine(s);
-            seed(seeds, pass, z, zp, n_states, (0.0, 0.0));
+            set_seeds(seeds, pass, z, zp, n_states, &|_| (0.0, 0.0));
             for (lane, group) in pass.iter().enumerate() {
                 for &j in group {
                     for &i in &rows[j] {
@@ -114,14 +122,15 @@ impl ColoredJacobian {
     }
 }
 
-/// Seeds lane `l` with the columns of `pass[l]`: `z_j` (slot `z + j`) with `value.0` and, for the
-/// states, `z'_j` (slot `zp + j`) with `value.1`.
-fn seed(seeds: &mut [[f64; LANES]], pass: &[Vec<usize>], z: usize, zp: usize, n_states: usize, value: (f64, f64)) {
+/// Seeds lane `l` with the columns of `pass[l]`: `z_j` (slot `z + j`) with `seed(j).0` and, for
+/// the states, `z'_j` (slot `zp + j`) with `seed(j).1`.
+fn set_seeds(seeds: &mut [[f64; LANES]], pass: &[Vec<usize>], z: usize, zp: usize, n_states: usize, seed: &dyn Fn(usize) -> (f64, f64)) {
     for (lane, group) in pass.iter().enumerate() {
         for &j in group {
-            seeds[z + j][lane] = value.0;
+            let (a, b) = seed(j);
+            seeds[z + j][lane] = a;
             if j < n_states {
-                seeds[zp + j][lane] = value.1;
+                seeds[zp + j][lane] = b;
             }
         }
     }
@@ -160,7 +169,7 @@ mod tests {
         let cj = 37.5;
         let mut ws = tape.workspace();
         let mut jac = vec![f64::NAN; n * n];
-        assert!(colored.iteration_matrix(&tape, &inputs, cj, &mut jac, &mut ws).is_ok());
+        assert!(colored.matrix(&tape, &inputs, |_| (1.0, cj), &mut jac, &mut ws).is_ok());
         // Reference 1, the closed form: dF_i/dz_j = 2 (i + j + 1) z_j, plus cj (i + 1) on the diagonal.
         // Reference 2, what one tangent sweep per column gives (the colouring without lanes), bit for bit.
         let (mut values, mut tangents) = (vec![0.0; n], vec![0.0; n]);
