@@ -19,18 +19,29 @@
 //! - Algorithms: see [`compile_algorithm`].
 //!
 //! # Speed
-//! The compiler hash-conses identical subtrees, folds constants, and fuses adjacent arithmetic
-//! pairs with a single-use intermediate into three-operand instructions (`c - a * b`, ...).
-//! Inputs are copied into their registers before the first instruction and outputs out after
-//! the last, outside the dispatch loop. The loop indexes registers without bounds checks: every
-//! register index is checked once when the tape is built (`Tape::validate`) and the workspace's
-//! size on every call. On the benchmark model (`lang/benches/tape.rs`) a residual evaluation
-//! costs about 4 to 5 times the hand-written Rust; the remaining cost is one dispatch and a
-//! round trip through memory per instruction, which only native code generation would remove.
+//! The compiler hash-conses identical subtrees, folds constants, and then rewrites the code
+//! with peephole passes that keep every value bit for bit: a copy of a temporary into the
+//! register of an `if` or of a function result is merged into the instruction computing it; an
+//! `if` expression over ready registers becomes one [`Op::IfSelect`]; a copy overwritten before
+//! any read (a function output's reset) is dropped; adjacent arithmetic pairs with a
+//! single-use intermediate become three-operand instructions (`c - a * b`, ...). The commonest
+//! functions (neg, sqrt, exp, abs, pow, min, max) have their own instructions, so that every
+//! instruction costs one dispatch. Inputs are copied into their registers before the first
+//! instruction and outputs out after the last, outside the dispatch loop. The loop fetches
+//! instructions and indexes registers and slots without bounds checks: [`Tape::validate`]
+//! checks every index and jump target once when the tape is built, the tape ends with
+//! [`Op::End`], and the entry points check the slices' and the workspace's sizes on every call.
+//! On the benchmark model (`lang/benches/tape.rs`) a residual evaluation costs about 3 times
+//! the hand-written Rust (2.3x to 3.2x measured, 4.6x before these passes); what remains is
+//! one dispatch and a round trip through memory per instruction, which only native code
+//! generation would remove. Evaluation is behind the three entry points `eval`,
+//! `eval_with_tangent` and `eval_with_tangents`, which a code generator can take over.
 //!
 //! # Derivatives
 //! [`Tape::eval_with_tangent`] runs forward-mode AD over the same instructions (one directional
-//! derivative per run); [`Tape::jacobian`] assembles dense Jacobian columns from it, and
+//! derivative per run), [`Tape::eval_with_tangents`] [`LANES`] directions per run (the values
+//! and each instruction's derivative factors computed once; lane by lane the same numbers bit for
+//! bit); [`Tape::jacobian`] assembles dense Jacobian columns from single sweeps, and
 //! [`Tape::dependencies`] gives the sparsity pattern (which input slots each output depends on).
 
 mod compile;
@@ -49,6 +60,9 @@ use std::sync::Arc;
 /// Iterations after which a `while` or `for` loop is stopped (with
 /// [`EvalStatus::loop_limit`] set).
 pub const LOOP_LIMIT: u32 = 1_000_000;
+
+/// Directions computed together by [`Tape::eval_with_tangents`].
+pub const LANES: usize = 8;
 
 /// Why an expression could not be compiled.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -159,7 +173,9 @@ pub struct Workspace {
     /// The tape whose constants are in `values`.
     tape: u64,
     values: Vec<f64>,
-    tangents: Vec<f64>,
+    tangents: Vec<[f64; 1]>,
+    /// The tangents of [`Tape::eval_with_tangents`], `LANES` per register.
+    lanes: Vec<[f64; LANES]>,
     /// Seeds and output values of [`Tape::jacobian`].
     seeds: Vec<f64>,
     outputs: Vec<f64>,
@@ -171,7 +187,8 @@ impl Tape {
         let mut ws = Workspace {
             tape: self.id,
             values: vec![0.0; self.n_regs],
-            tangents: vec![0.0; self.n_regs],
+            tangents: vec![[0.0]; self.n_regs],
+            lanes: vec![[0.0; LANES]; self.n_regs],
             seeds: vec![0.0; self.n_inputs],
             outputs: vec![0.0; self.n_outputs],
         };
@@ -186,9 +203,9 @@ impl Tape {
         ws.tape = self.id;
     }
 
-    /// The instructions.
+    /// The instructions (without the final [`Op::End`]).
     pub fn ops(&self) -> &[Op] {
-        &self.ops
+        &self.ops[..self.ops.len().saturating_sub(1)]
     }
 
     /// Length the input slice must have at least.
@@ -224,14 +241,33 @@ impl Tape {
     /// Checks that every register index is inside the register file: the interpreter relies
     /// on it to index registers without bounds checks. A failure is a compiler bug, reported
     /// as an error rather than risked.
+    ///
+    /// Also checked, for the same reason: the last instruction is [`Op::End`] and the only one
+    /// (so fetching never runs past the tape), every jump target is an instruction, every input
+    /// slot is below [`Tape::n_inputs`] and every output slot below [`Tape::n_outputs`].
     fn validate(&self) -> Result<(), TapeError> {
+        let internal = |what: &str| Err(TapeError::Internal(what.into()));
         let mut ok = true;
         let mut check = |r: Reg| ok &= (r as usize) < self.n_regs;
         self.ops.iter().for_each(|op| op.for_each_register(&mut check));
         self.inputs.iter().for_each(|&(r, _)| check(r));
         self.outputs.iter().for_each(|&(_, r)| check(r));
         self.constants.iter().for_each(|&(r, _)| check(r));
-        if ok { Ok(()) } else { Err(TapeError::Internal("register index outside the register file".into())) }
+        if !ok {
+            return internal("register index outside the register file");
+        }
+        let ends = self.ops.iter().filter(|op| matches!(op, Op::End)).count();
+        if ends != 1 || !matches!(self.ops.last(), Some(Op::End)) {
+            return internal("the tape does not end with its only end instruction");
+        }
+        if self.ops.iter().any(|op| op.clone().target_mut().is_some_and(|t| *t as usize >= self.ops.len())) {
+            return internal("jump target outside the tape");
+        }
+        let slots_ok = self.inputs.iter().all(|&(_, s)| (s as usize) < self.n_inputs) && self.outputs.iter().all(|&(s, _)| (s as usize) < self.n_outputs);
+        if !slots_ok {
+            return internal("input or output slot outside the slices");
+        }
+        Ok(())
     }
 
     /// One instruction per line, with the constants first.
@@ -256,7 +292,7 @@ impl fmt::Display for Tape {
         for &(r, slot) in &self.inputs {
             writeln!(f, "  input r{r} = in[{slot}]")?;
         }
-        for (pc, op) in self.ops.iter().enumerate() {
+        for (pc, op) in self.ops().iter().enumerate() {
             writeln!(f, "{pc:5}: {op}")?;
         }
         for &(slot, r) in &self.outputs {
@@ -266,5 +302,49 @@ impl fmt::Display for Tape {
             writeln!(f, "  message {k}: {m:?}")?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flat::{BinaryOp, Expr, FlatModel, VarId};
+
+    /// `x * y + x` over slots 0 and 1: a tape with a register file, inputs, an output and `End`.
+    fn small_tape() -> Tape {
+        let (x, y) = (Expr::Var(VarId(0)), Expr::Var(VarId(1)));
+        let e = Expr::binary(BinaryOp::Add, Expr::binary(BinaryOp::Mul, x.clone(), y), x);
+        let slots = SlotLayout::new().with_vars(0, [VarId(0), VarId(1)]);
+        compile_outputs(&[e], &slots, &FlatModel::default()).expect("compiles")
+    }
+
+    /// The interpreter's unchecked accesses rely on `validate`: each broken invariant is refused.
+    #[test]
+    fn validation_refuses_what_the_interpreter_may_not_meet() {
+        let tape = small_tape();
+        assert!(tape.validate().is_ok());
+        assert!(matches!(tape.ops.last(), Some(Op::End)));
+        let refused = |change: &dyn Fn(&mut Tape)| {
+            let mut t = tape.clone();
+            change(&mut t);
+            matches!(t.validate(), Err(TapeError::Internal(_)))
+        };
+        assert!(refused(&|t| {
+            t.ops.pop();
+        }));
+        assert!(refused(&|t| t.ops.insert(0, Op::End)));
+        assert!(refused(&|t| t.ops.insert(0, Op::Jump { target: 99 })));
+        assert!(refused(&|t| t.ops.insert(0, Op::Copy { dst: t.n_regs as Reg, src: 0 })));
+        assert!(refused(&|t| t.inputs.push((0, t.n_inputs as Slot))));
+        assert!(refused(&|t| t.outputs.push((t.n_outputs as Slot, 0))));
+        assert!(refused(&|t| t.constants.push((t.n_regs as Reg, 1.0))));
+        // A workspace of another tape's size is refused at run time, not read out of bounds.
+        let other = compile_outputs(&[Expr::Const(1.0)], &SlotLayout::new(), &FlatModel::default()).expect("compiles");
+        let mut ws = other.workspace();
+        let mut out = [0.0];
+        assert!(tape.eval(&[2.0, 3.0], &mut out, &mut ws).bad_length());
+        let mut ws = tape.workspace();
+        assert!(tape.eval(&[2.0, 3.0], &mut out, &mut ws).is_ok());
+        assert_eq!(out[0], 2.0 * 3.0 + 2.0);
     }
 }
