@@ -70,6 +70,10 @@ pub enum FailureKind {
         /// Its name in the SUNDIALS headers.
         name: &'static str,
     },
+    /// diffsol (the [`bdf`](crate::bdf) backend) failed for a reason
+    /// without a kind of its own here; its message.
+    #[error("diffsol: {0}")]
+    Diffsol(String),
 }
 
 /// A failure of one integrator call, where it happened.

@@ -11,6 +11,10 @@
 //! the same with SUNDIALS IDA (variable-order BDF): same problem traits,
 //! same [`Options`], same [`Solution`] and errors.
 //!
+//! With the cargo feature `bdf`, [`bdf::simulate_bdf`] does the same with
+//! diffsol's variable-order BDF (pure Rust), through an exact rewrite of
+//! `F(t, z, z') = 0` as `M u' = f(t, u)` (see [`bdf`]).
+//!
 //! ```
 //! use hyb_solver::{simulate, DaeProblem, Dims, HybridProblem, Options};
 //!
@@ -31,6 +35,8 @@
 //! assert!((z[0] - (-1.0f64).exp()).abs() < 1e-2);
 //! ```
 
+#[cfg(feature = "bdf")]
+pub mod bdf;
 mod error;
 mod euler;
 mod events;
@@ -110,6 +116,30 @@ impl_stepper!(BackwardEuler);
 use ida::Ida;
 #[cfg(feature = "ida")]
 impl_stepper!(Ida);
+#[cfg(feature = "bdf")]
+impl<P: HybridProblem + ?Sized> Stepper for bdf::BdfStepper<'_, '_, P> {
+    fn step(&mut self) -> Result<StepOutcome, StepError> {
+        bdf::BdfStepper::step(self)
+    }
+    fn t(&self) -> f64 {
+        bdf::BdfStepper::t(self)
+    }
+    fn z(&self) -> &[f64] {
+        bdf::BdfStepper::z(self)
+    }
+    fn left_limit(&self) -> &[f64] {
+        bdf::BdfStepper::left_limit(self)
+    }
+    fn events(&self) -> &[EventKind] {
+        bdf::BdfStepper::events(self)
+    }
+    fn reinitialized(&self) -> bool {
+        bdf::BdfStepper::reinitialized(self)
+    }
+    fn stats(&self) -> &Stats {
+        bdf::BdfStepper::stats(self)
+    }
+}
 
 /// Runs a freshly created stepper (for `n` unknowns) to the end, storing
 /// the points as described on [`simulate`]. Shared by all backends.
