@@ -185,6 +185,12 @@ impl RunArgs {
         if self.solver == SolverChoice::Ida && !cfg!(feature = "ida") {
             return Err("`--solver ida` needs a hybc built with the cargo feature `ida` (cargo run --features ida -- ...)".into());
         }
+        if self.solver == SolverChoice::Bdf && !cfg!(feature = "bdf") {
+            return Err("`--solver bdf` needs a hybc built with the cargo feature `bdf` (cargo run --features bdf -- ...)".into());
+        }
+        if self.solver == SolverChoice::Bdf && self.step.is_some() {
+            return Err("`--step` fixes backward Euler's step; `--solver bdf` chooses its own (leave `--step` out)".into());
+        }
         let stop = self.stop.or(cycle_duration).unwrap_or(1.0);
         let settings =
             crate::simulate::RunSettings { solver: self.solver, stop, rtol: self.rtol, atol: self.atol, step: self.step, vars, interval: None };

@@ -19,6 +19,8 @@ pub enum SolverChoice {
     Euler,
     /// SUNDIALS IDA (needs the cargo feature `ida`).
     Ida,
+    /// diffsol's variable-order BDF, pure Rust (needs the cargo feature `bdf`).
+    Bdf,
 }
 
 /// Settings of one simulation run (the command line's options).
@@ -336,6 +338,10 @@ pub fn integrate(problem: &mut CompiledProblem, settings: &RunSettings, progress
         SolverChoice::Ida => hyb_solver::ida::simulate_ida(&mut dae, &options),
         #[cfg(not(feature = "ida"))]
         SolverChoice::Ida => return Err("the IDA solver is not built in: rebuild with `--features ida`".into()),
+        #[cfg(feature = "bdf")]
+        SolverChoice::Bdf => hyb_solver::bdf::simulate_bdf(&mut dae, &options),
+        #[cfg(not(feature = "bdf"))]
+        SolverChoice::Bdf => return Err("the diffsol BDF solver is not built in: rebuild with `--features bdf`".into()),
     };
     dae.progress = None;
     let event_error = dae.event_error.take();

@@ -1,5 +1,7 @@
 //! Wall time of whole simulations of the test problems, on every backend
-//! compiled in (backward Euler; IDA with the `ida` feature).
+//! compiled in (backward Euler; IDA with the `ida` feature; diffsol's BDF
+//! with the `bdf` feature). The steps each backend takes are printed once
+//! per problem, next to the times.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -14,6 +16,8 @@ enum Backend {
     BackwardEuler,
     #[cfg(feature = "ida")]
     Ida,
+    #[cfg(feature = "bdf")]
+    Bdf,
 }
 
 impl Backend {
@@ -21,6 +25,8 @@ impl Backend {
         Backend::BackwardEuler,
         #[cfg(feature = "ida")]
         Backend::Ida,
+        #[cfg(feature = "bdf")]
+        Backend::Bdf,
     ];
 
     /// Prefix of the benchmark names; backward Euler keeps the bare names
@@ -30,6 +36,8 @@ impl Backend {
             Backend::BackwardEuler => "",
             #[cfg(feature = "ida")]
             Backend::Ida => "ida: ",
+            #[cfg(feature = "bdf")]
+            Backend::Bdf => "bdf: ",
         }
     }
 
@@ -38,6 +46,8 @@ impl Backend {
             Backend::BackwardEuler => simulate(problem, options),
             #[cfg(feature = "ida")]
             Backend::Ida => hyb_solver::ida::simulate_ida(problem, options),
+            #[cfg(feature = "bdf")]
+            Backend::Bdf => hyb_solver::bdf::simulate_bdf(problem, options),
         };
         result.unwrap()
     }
@@ -52,6 +62,12 @@ fn benches(c: &mut Criterion) {
     };
     for &backend in Backend::ALL {
         let name = |what: &str| format!("{}{what}", backend.prefix());
+        let steps = |what: &str, sol: Solution| {
+            eprintln!("{}: {} steps, {} residual evaluations", name(what), sol.stats.steps, sol.stats.residual_evals)
+        };
+        steps("decay", backend.simulate(&mut Decay { k: 2.0, x0: 1.0 }, &tol(1.0, 1e-6)));
+        steps("oscillator", backend.simulate(&mut Oscillator { m: 2.0, k: 8.0, x0: 0.5 }, &tol(10.0, 1e-6)));
+        steps("bouncing ball", backend.simulate(&mut BouncingBall::new(0.8, 3), &tol(10.0, 1e-8)));
         c.bench_function(&name("decay adaptive rtol 1e-6, 1 s"), |b| {
             b.iter(|| backend.simulate(&mut Decay { k: 2.0, x0: 1.0 }, black_box(&tol(1.0, 1e-6))))
         });
