@@ -976,7 +976,9 @@ impl<'s, 'p, P: HybridProblem + ?Sized> BdfStepper<'s, 'p, P> {
     /// at most `h_old` (the step before an event, which the error test had
     /// accepted), and at least the minimum step. Keeping `h_old` instead
     /// fails: after a jump (a bounce) the old step can be many halvings too
-    /// long for order 1, more than the allowed error-test failures.
+    /// long for order 1, more than the allowed error-test failures (measured:
+    /// the bouncing ball, and `models/base.hyb` at t = 11 s, `phv.hyb` at
+    /// 23 s of the NEDC).
     fn restart_step(&mut self, h_old: f64) -> f64 {
         let (t, o) = (self.t, self.options);
         // Small against the dynamics (a millionth of the last step), large
