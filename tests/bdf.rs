@@ -1,8 +1,9 @@
 //! `hybc simulate --solver bdf` (diffsol's BDF, feature `bdf`) end to end: the Test Set for IVP
 //! Solvers problems of `examples/testset/` against the test set's reference values (the
 //! `// expect:` lines of each model, read here), the example models of `tests/simulate.rs`
-//! against their closed forms and against backward Euler, and the usage errors.
-#![cfg(feature = "bdf")]
+//! against their closed forms and against backward Euler, and the usage errors (also without
+//! the feature).
+#![cfg_attr(not(feature = "bdf"), allow(dead_code))]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -94,6 +95,7 @@ fn check_testset(test: &str, model: &str, class: &str, args: &[&str], slack: f64
     worst
 }
 
+#[cfg(feature = "bdf")]
 #[test]
 fn akzo_nobel_matches_the_test_set_reference() {
     // Same options as the model's IDA run (rtol 1e-10, atol 1e-12); its tolerances are 1e-8
@@ -101,6 +103,7 @@ fn akzo_nobel_matches_the_test_set_reference() {
     check_testset("akzo", "examples/testset/akzo_nobel.hyb", "AkzoNobel", &["--stop", "180", "--rtol", "1e-10", "--atol", "1e-12"], 1.0);
 }
 
+#[cfg(feature = "bdf")]
 #[test]
 fn car_axis_after_index_reduction_matches_the_test_set_reference() {
     // Index 3, reduced to index 1 by the compiler. At the model's IDA options (rtol 1e-8) BDF
@@ -109,6 +112,7 @@ fn car_axis_after_index_reduction_matches_the_test_set_reference() {
     check_testset("caraxis", "examples/testset/car_axis.hyb", "CarAxis", &["--stop", "3", "--rtol", "1e-9", "--atol", "1e-11"], 1.0);
 }
 
+#[cfg(feature = "bdf")]
 #[test]
 fn andrews_squeezer_matches_the_test_set_reference() {
     // Index 3 as well. At rtol 1e-8 the velocities miss by 1.1e-5 against 1e-5 relative; at
@@ -116,6 +120,7 @@ fn andrews_squeezer_matches_the_test_set_reference() {
     check_testset("andrews", "examples/testset/andrews.hyb", "Andrews", &["--stop", "0.03", "--rtol", "1e-9", "--atol", "1e-11"], 1.0);
 }
 
+#[cfg(feature = "bdf")]
 #[test]
 fn rc_circuit_matches_the_closed_form() {
     // v(t) = 12 (1 − exp(−t / RC)), RC = 1 s, taken at each output point's time; BDF at rtol
@@ -153,6 +158,7 @@ fn bdf_agrees_with_euler(test: &str, model: &str, class: &str, stop: &str, bound
     worst.0
 }
 
+#[cfg(feature = "bdf")]
 #[test]
 fn bdf_and_backward_euler_agree_on_the_examples() {
     // Backward Euler's first-order global error at rtol 1e-8 dominates the difference (its
@@ -162,6 +168,7 @@ fn bdf_and_backward_euler_agree_on_the_examples() {
     bdf_agrees_with_euler("drive-agree", "examples/drivetrain.hyb", "Drivetrain", "5", 1e-3);
 }
 
+#[cfg(feature = "bdf")]
 #[test]
 fn step_with_bdf_is_a_usage_error() {
     let out = out_dir("bdf-step");
@@ -169,4 +176,12 @@ fn step_with_bdf_is_a_usage_error() {
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("--step"), "{stderr}");
     assert!(!out.exists(), "no result files for a usage error");
+}
+
+#[cfg(not(feature = "bdf"))]
+#[test]
+fn bdf_without_the_feature_is_a_usage_error() {
+    let (code, _, stderr) = hybc(&["simulate", "examples/rc_circuit.hyb", "--solver", "bdf"]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(stderr.contains("--features bdf"), "{stderr}");
 }
