@@ -44,7 +44,8 @@
 //!
 //! # Options
 //!
-//! `rtol`/`atol` go to diffsol's tolerances (on all of `u`, `v` included;
+//! `rtol`/`atol` go to diffsol's tolerances (`atol` times each unknown's
+//! [`nominal`](crate::DaeProblem::nominal), `x'` with its state's; on all of `u`, `v` included;
 //! `suppress_algebraic_error` has no counterpart and is rejected when set),
 //! `h_init` to the first step (otherwise diffsol's estimate), `h_min` to its
 //! minimum step (at least `100 ε max(|t_start|, |t_stop|)`),
@@ -499,6 +500,8 @@ pub struct BdfProblem<'p, P: HybridProblem + ?Sized> {
     ode: OdeSolverProblem<DaeEquations<'p, P>>,
     options: Options,
     h_init: Option<f64>,
+    /// Absolute tolerance of each component of `u`.
+    atol: Vec<f64>,
 }
 
 impl<'p, P: HybridProblem + ?Sized> BdfProblem<'p, P> {
@@ -547,6 +550,8 @@ impl<'p, P: HybridProblem + ?Sized> BdfProblem<'p, P> {
             problem.initial_values(options.t_start, &mut z0, &mut zp0);
             problem.jacobian(options.t_start, &z0, &zp0, 1.0, jac.as_mut())
         };
+        // The absolute tolerance of z_i is atol · nominal_i; x'_i takes x_i's.
+        let nominal = crate::problem::nominal_of(&*problem);
         let eqn = DaeEquations {
             problem: RefCell::new(problem),
             dims,
@@ -572,10 +577,11 @@ impl<'p, P: HybridProblem + ?Sized> BdfProblem<'p, P> {
             counters: Cell::new(Counters::default()),
         };
         let scale = options.t_start.abs().max(options.t_stop.abs());
+        let atol: Vec<f64> = atol_of(&nominal, dims, options.atol);
         let mut builder = OdeBuilder::<M>::new()
             .t0(options.t_start)
             .rtol(options.rtol)
-            .atol([options.atol]);
+            .atol(atol.iter().copied());
         if let Some(h) = h_init {
             builder = builder.h0(h);
         }
@@ -591,13 +597,14 @@ impl<'p, P: HybridProblem + ?Sized> BdfProblem<'p, P> {
             ode,
             options: *options,
             h_init,
+            atol,
         })
     }
 
     /// The stepper at `t_start`, with consistent initial values and the
     /// initial event handled.
     pub fn stepper(&mut self) -> Result<BdfStepper<'_, 'p, P>, StepError> {
-        BdfStepper::new(&self.ode, self.options, self.h_init)
+        BdfStepper::new(&self.ode, self.options, self.h_init, self.atol.clone())
     }
 }
 
@@ -633,6 +640,8 @@ pub struct BdfStepper<'s, 'p, P: HybridProblem + ?Sized> {
     du_trial: Vec<f64>,
     /// diffsol's minimum step.
     eqn_h_min: f64,
+    /// Absolute tolerance of each component of `u`.
+    atol: Vec<f64>,
     /// `g` at the end of a step that diffsol found a root on.
     g_end: Vec<f64>,
     init: Initializer,
@@ -653,6 +662,7 @@ impl<'s, 'p, P: HybridProblem + ?Sized> BdfStepper<'s, 'p, P> {
         ode: &'s OdeSolverProblem<DaeEquations<'p, P>>,
         options: Options,
         h_init: Option<f64>,
+        atol: Vec<f64>,
     ) -> Result<Self, StepError> {
         let eqn = &ode.eqn;
         let dims = eqn.dims;
@@ -704,6 +714,7 @@ impl<'s, 'p, P: HybridProblem + ?Sized> BdfStepper<'s, 'p, P> {
             u_trial: v(u.len()),
             du_trial: v(u.len()),
             eqn_h_min: ode.ode_options.min_timestep,
+            atol,
             u,
             du,
             g_end: v(dims.n_roots),
@@ -980,7 +991,7 @@ impl<'s, 'p, P: HybridProblem + ?Sized> BdfStepper<'s, 'p, P> {
     /// the bouncing ball, and `models/base.hyb` at t = 11 s, `phv.hyb` at
     /// 23 s of the NEDC).
     fn restart_step(&mut self, h_old: f64) -> f64 {
-        let (t, o) = (self.t, self.options);
+        let t = self.t;
         // Small against the dynamics (a millionth of the last step), large
         // against the rounding of t.
         let delta = (1e-6 * h_old).max(16.0 * f64::EPSILON * t.abs().max(1.0));
@@ -991,7 +1002,7 @@ impl<'s, 'p, P: HybridProblem + ?Sized> BdfStepper<'s, 'p, P> {
         for i in 0..self.u.len() {
             self.du_trial[i] = (self.du_trial[i] - self.du[i]) / delta;
         }
-        let curvature = wrms(&self.du_trial, &self.u, &o);
+        let curvature = wrms(&self.du_trial, &self.u, self.options.rtol, &self.atol);
         let h_min = self.eqn_h_min;
         let h = if curvature.is_finite() && curvature > 0.0 {
             0.5 * (2.0 / curvature).sqrt()
@@ -1079,13 +1090,20 @@ impl<'s, 'p, P: HybridProblem + ?Sized> BdfStepper<'s, 'p, P> {
 }
 
 /// `‖v‖` with the weights of the error test at `u`.
-fn wrms(v: &[f64], u: &[f64], o: &Options) -> f64 {
+fn wrms(v: &[f64], u: &[f64], rtol: f64, atol: &[f64]) -> f64 {
     let sum: f64 = v
         .iter()
         .zip(u)
-        .map(|(v, u)| (v / (o.rtol * u.abs() + o.atol)).powi(2))
+        .zip(atol)
+        .map(|((v, u), atol)| (v / (rtol * u.abs() + atol)).powi(2))
         .sum();
     (sum / v.len() as f64).sqrt()
+}
+
+/// `atol · nominal` for `u = [z; x']`, the states' nominal for `x'`.
+fn atol_of(nominal: &[f64], dims: Dims, atol: f64) -> Vec<f64> {
+    let states = &nominal[..dims.n_states];
+    nominal.iter().chain(states).map(|m| atol * m).collect()
 }
 
 /// `u = [z; x']`.
