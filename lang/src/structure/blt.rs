@@ -2,18 +2,19 @@
 //!
 //! Each equation is solved for its matched unknown; equation `i` depends on equation `j` when
 //! it uses the unknown solved by `j`. The strongly connected components of that graph, in
-//! topological order, are the blocks: one equation (solved explicitly when it is linear in its
-//! unknown, else numerically), or an algebraic loop, torn: a few tearing variables are guessed,
-//! the other equations of the loop are solved one after the other, and the remaining residual
+//! topological order, are the blocks: one equation (solved explicitly when it can be solved for
+//! its unknown symbolically and uniquely, see [`super::tearing::solve_for`], else numerically),
+//! or an algebraic loop, torn ([`super::tearing`]): a few tearing variables are guessed, the
+//! other equations of the loop are solved one after the other, and the remaining residual
 //! equations are what a Newton iteration drives to zero.
 
 use super::diff::{partial_derivative, DerivedSymbols, Quantity};
 use super::expr::{any_node, div, is_zero, neg, rewrite, simplify};
 use super::system::SysEquation;
+use super::tearing::{solve_for, tear_loop};
 use crate::flat::{BinaryOp, Builtin, Expr};
 use petgraph::graph::{DiGraph, NodeIndex};
 use serde::Serialize;
-use std::collections::BTreeSet;
 
 /// An equation solved explicitly for one unknown: `unknown = solution`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -41,7 +42,7 @@ pub struct TornLoop {
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub enum BlockKind {
-    /// One equation, linear in its unknown: `unknown = solution`.
+    /// One equation solved symbolically for its unknown: `unknown = solution`.
     Explicit(SolvedEquation),
     /// One equation solved numerically for its unknown: `residual = 0`, with `d residual /
     /// d unknown` when it could be formed.
@@ -85,7 +86,7 @@ pub fn sort_blocks(equations: &[SysEquation], rows: &[Vec<Quantity>], solves: &[
             unknowns.sort();
             let kind = if let [e] = eqs[..] {
                 let residual = equations[e].residual();
-                match solve_linear(&residual, solves[e], symbols) {
+                match solve_for(&residual, solves[e], symbols) {
                     Some(solution) => BlockKind::Explicit(SolvedEquation { equation: e, unknown: solves[e], solution }),
                     None => {
                         let jacobian = partial_derivative(&residual, solves[e], symbols).ok();
@@ -126,56 +127,4 @@ pub fn solve_linear(residual: &Expr, q: Quantity, symbols: &mut DerivedSymbols) 
     }
     let rest = rewrite(residual, &mut |x| (symbols.leaf_quantity(x) == Some(q)).then_some(Expr::Const(0.0)));
     Some(simplify(&neg(div(rest, coefficient))))
-}
-
-/// Greedy tearing: solve any equation that has a single unknown left and is linear in it; when
-/// none is left, guess the unknown that occurs in the most remaining equations.
-pub fn tear_loop(equations: &[SysEquation], rows: &[Vec<Quantity>], eqs: &[usize], unknowns: &[Quantity], symbols: &mut DerivedSymbols) -> TornLoop {
-    let in_loop: BTreeSet<Quantity> = unknowns.iter().copied().collect();
-    let mut known: BTreeSet<Quantity> = BTreeSet::new();
-    let mut remaining: Vec<usize> = eqs.to_vec();
-    let mut inner = Vec::new();
-    let mut tearing_vars = Vec::new();
-    let open = |e: usize, known: &BTreeSet<Quantity>| -> Vec<Quantity> {
-        rows[e].iter().filter(|q| in_loop.contains(q) && !known.contains(q)).copied().collect()
-    };
-    // Whether equation e solves explicitly for q does not change as the loop is causalized.
-    let mut solutions: std::collections::BTreeMap<(usize, Quantity), Option<Expr>> = std::collections::BTreeMap::new();
-    while known.len() < in_loop.len() {
-        let solvable = remaining.iter().enumerate().find_map(|(k, &e)| match open(e, &known)[..] {
-            [q] => solutions
-                .entry((e, q))
-                .or_insert_with(|| solve_linear(&equations[e].residual(), q, symbols))
-                .clone()
-                .map(|s| (k, e, q, s)),
-            _ => None,
-        });
-        if let Some((k, e, q, solution)) = solvable {
-            remaining.remove(k);
-            known.insert(q);
-            inner.push(SolvedEquation { equation: e, unknown: q, solution });
-            continue;
-        }
-        // Cellier's rule of thumb: guess the unknown that makes the most equations solvable
-        // next (those with it and one other unknown left), then the most frequent one.
-        let guess = in_loop
-            .iter()
-            .filter(|q| !known.contains(q))
-            .max_by_key(|q| {
-                let opens: Vec<Vec<Quantity>> = remaining.iter().map(|e| open(*e, &known)).filter(|o| o.contains(q)).collect();
-                (opens.iter().filter(|o| o.len() == 2).count(), opens.len(), std::cmp::Reverse(**q))
-            })
-            .copied();
-        let Some(q) = guess else { break };
-        known.insert(q);
-        tearing_vars.push(q);
-    }
-    let mut jacobian = Vec::new();
-    for &e in eqs {
-        let residual = equations[e].residual();
-        for q in rows[e].iter().filter(|q| in_loop.contains(q)) {
-            jacobian.push((e, *q, partial_derivative(&residual, *q, symbols).ok()));
-        }
-    }
-    TornLoop { tearing_vars, inner, residual_equations: remaining, jacobian }
 }

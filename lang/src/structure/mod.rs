@@ -14,6 +14,7 @@ pub mod system;
 pub mod matching;
 pub mod pantelides;
 pub mod blt;
+pub mod tearing;
 mod describe;
 
 pub use describe::describe;
@@ -273,6 +274,9 @@ impl Structure {
             if let BlockKind::Torn(t) = &block.kind {
                 if t.tearing_vars.len() != t.residual_equations.len() || t.tearing_vars.len() + t.inner.len() != own.len() {
                     return Err(format!("block {b}: {} tearing variables, {} residuals", t.tearing_vars.len(), t.residual_equations.len()));
+                }
+                if !tearing::torn_loop_nonsingular(t, &self.incidence) {
+                    return Err(format!("block {b}: the residuals' Jacobian in the tearing variables is structurally singular"));
                 }
                 let mut known: BTreeSet<Quantity> = t.tearing_vars.iter().copied().collect();
                 for s in &t.inner {
