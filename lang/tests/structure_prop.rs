@@ -1,5 +1,6 @@
-//! Property tests: random small well-posed linear DAEs keep their solution through alias
-//! elimination, matching, index reduction and sorting.
+//! Property tests: random small well-posed linear DAEs (some equations wrapped in a power on
+//! both sides) keep their solution through alias elimination, matching, index reduction, sorting
+//! and tearing.
 
 #![allow(clippy::needless_range_loop)]
 
@@ -24,6 +25,9 @@ struct LinearDae {
     use_alias: Vec<Vec<bool>>,
     /// Equation order.
     order: Vec<usize>,
+    /// Algebraic equations written as `w(lhs) = w(rhs)` with `w` a non-integer power: the same
+    /// solution, found by inverting `w` (or by tearing through it).
+    wrap: Vec<bool>,
     states: Vec<f64>,
 }
 
@@ -39,13 +43,14 @@ fn arb_dae() -> impl Strategy<Value = LinearDae> {
             proptest::collection::vec(proptest::collection::vec(any::<bool>(), n), n + m),
             Just((0..n + m + n_alias).collect::<Vec<usize>>()).prop_shuffle(),
             proptest::collection::vec(-2.0f64..2.0, m),
+            proptest::collection::vec(any::<bool>(), n),
         )
-            .prop_map(|(mut a, bs, rhs, c, aliases, use_alias, order, states)| {
+            .prop_map(|(mut a, bs, rhs, c, aliases, use_alias, order, states, wrap)| {
                 for (i, row) in a.iter_mut().enumerate() {
                     let off: f64 = row.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, v)| v.abs()).sum();
                     row[i] = off + 1.0 + (i as f64) * 0.1;
                 }
-                LinearDae { a, bs, rhs, c, aliases, use_alias, order, states }
+                LinearDae { a, bs, rhs, c, aliases, use_alias, order, states, wrap }
             })
     })
 }
@@ -78,7 +83,15 @@ proptest! {
             for k in 0..m {
                 lhs = lhs + d.bs[i][k] * s[k].clone();
             }
-            equations.push((lhs, c(d.rhs[i])));
+            if d.wrap[i] {
+                // Both sides through u -> (1e-6 (u + 1e6))^1.5, one-to-one for u > -1e6 (the
+                // values here are far from it) and nearly linear, so that Newton's method from
+                // the start values needs no globalization beyond halving.
+                let wrap = |e: Ex| ((e + 1.0e6) * 1.0e-6).pow(1.5);
+                equations.push((wrap(lhs), wrap(c(d.rhs[i]))));
+            } else {
+                equations.push((lhs, c(d.rhs[i])));
+            }
         }
         for k in 0..m {
             let mut rhs = -s[k].clone();
@@ -103,11 +116,38 @@ proptest! {
         // Aliases of x (or x of an alias) make the states the only integrated quantities.
         prop_assert_eq!(structure.states.len(), m);
         let states: Vec<(Quantity, f64)> = (0..m).map(|k| (Quantity::new(s[k].id(), 0), d.states[k])).collect();
-        let env = solve_blocks(&structure, &model, &states, 0.0).map_err(|e| TestCaseError::fail(format!("{e}\n{}", describe(&structure, &model))))?;
-
         // The reference solution of a x = rhs - bs s.
         let rhs: Vec<f64> = (0..n).map(|i| d.rhs[i] - (0..m).map(|k| d.bs[i][k] * d.states[k]).sum::<f64>()).collect();
         let expected = gauss(d.a.clone(), rhs).expect("diagonally dominant");
+
+        // The ODE form at the same states: every unknown, and der(s_k) = c_k . x - s_k.
+        let fail = |e: String| TestCaseError::fail(format!("{e}\n{}", describe(&structure, &model)));
+        let mut p = hyb_lang::problem::CompiledProblem::new(&model, &structure, &[]).map_err(|e| fail(e.iter().map(diagnostic_summary).collect::<Vec<_>>().join("\n")))?;
+        let state_k: Vec<usize> = p.z_quantities()[..p.n_states()].iter().map(|q| (0..m).find(|k| s[*k].id() == q.var).unwrap_or(0)).collect();
+        let xs: Vec<f64> = state_k.iter().map(|&k| d.states[k]).collect();
+        let mut xdot = vec![f64::NAN; xs.len()];
+        let mut z = vec![f64::NAN; p.len()];
+        p.ode().map_err(|e| fail(e.to_string()))?.unknowns(0.0, &xs, &mut z, &mut xdot).map_err(|e| fail(e.to_string()))?;
+        for (i, &k) in state_k.iter().enumerate() {
+            let expected_der = (0..n).map(|j| d.c[k][j] * expected[j]).sum::<f64>() - d.states[k];
+            prop_assert!((xdot[i] - expected_der).abs() < 1e-6 * (1.0 + expected_der.abs()), "der(s{}) = {} expected {}\n{}", k, xdot[i], expected_der, describe(&structure, &model));
+        }
+
+        // The block solution of the test helper (finite-difference Newton, undamped) for the
+        // linear models; the ODE form's unknowns (damped Newton) where the power makes the loops
+        // nonlinear.
+        let env = if d.wrap.iter().any(|w| *w) {
+            let mut env = hyb_lang::structure::eval::Env::new(&model).with_symbols(&structure.symbols);
+            for (q, v) in p.z_quantities().iter().zip(&z) {
+                env.set(*q, *v);
+            }
+            for (q, v) in p.z_quantities().iter().zip(&xdot) {
+                env.set(q.derivative(), *v);
+            }
+            env
+        } else {
+            solve_blocks(&structure, &model, &states, 0.0).map_err(fail)?
+        };
         let value = |v: VarId| -> f64 {
             let e = structure.aliases.value_of(v).unwrap_or(Expr::Var(v));
             eval(&e, &env).unwrap_or(f64::NAN)

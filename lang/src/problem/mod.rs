@@ -37,6 +37,7 @@
 
 pub mod hybrid;
 mod jacobian;
+pub mod ode;
 
 use crate::diagnostic::{did_you_mean, Diagnostic, Diagnostics, ErrorCode};
 use crate::flat::{BinaryOp, Causality, Expr, FlatModel, VarId, VarKind};
@@ -47,6 +48,8 @@ use crate::structure::system::VarRole;
 use crate::structure::Structure;
 use crate::tape::{compile_algorithm, compile_outputs, AlgorithmTape, Slot, SlotMap, Tape, TapeError, Workspace};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
+
+pub use ode::{Ode, OdeError, OdeForm, OdeUnavailable};
 
 /// Input slot of `t`; `z` follows at [`Z_START`].
 const TIME_SLOT: usize = 0;
@@ -102,6 +105,8 @@ pub struct CompiledProblem {
     /// they may replace.
     initial_tape: Option<Evaluator>,
     free_states: Vec<usize>,
+    /// The ODE form `x' = f(t, x)` over the same inputs, or why there is none.
+    ode: Result<OdeForm, OdeUnavailable>,
 }
 
 /// The compiled discrete part (see [`hybrid`]).
@@ -599,6 +604,7 @@ impl CompiledProblem {
                 sweep_exprs.push((holder.hold(&s.solution), s.unknown));
             }
         }
+        let ode_plan = ode::plan(model, structure, &mut |e| holder.hold(e));
         let relations = std::mem::take(&mut holder.relations);
 
         // Slots of the discrete state: held relations, fired flags, `pre` values, samples.
@@ -772,6 +778,9 @@ impl CompiledProblem {
         let z_names: Vec<String> = states.iter().chain(&algebraic).map(|q| structure.name(model, *q)).collect();
         let start = start_values(model, structure, states.iter().chain(&algebraic), &known)?;
 
+        let start_of = |q: Quantity| z_index.get(&q).map_or(0.0, |&i| start[i]);
+        let ode = ode_plan.and_then(|plan| OdeForm::compile(plan, model, structure, &slots, n_states, n, &start_of));
+
         let mut inputs = vec![0.0; layout.first];
         for (k, x) in known.values().enumerate() {
             inputs[known_start + k] = *x;
@@ -834,6 +843,7 @@ impl CompiledProblem {
             error_test,
             initial_tape,
             free_states,
+            ode,
         })
     }
 
@@ -923,6 +933,20 @@ impl CompiledProblem {
             }
         }
         true
+    }
+
+    /// The ODE form `x' = f(t, x)` over this problem's parameters and discrete state (see
+    /// [`ode`]), or why the structure has none.
+    pub fn ode(&mut self) -> Result<Ode<'_>, OdeUnavailable> {
+        match &mut self.ode {
+            Ok(form) => Ok(Ode { form, inputs: &mut self.inputs }),
+            Err(e) => Err(e.clone()),
+        }
+    }
+
+    /// The compiled ODE form (dimensions, Newton blocks), or why there is none.
+    pub fn ode_form(&self) -> Result<&OdeForm, &OdeUnavailable> {
+        self.ode.as_ref()
     }
 
     /// Number of initial equations (`initial equation` sections).

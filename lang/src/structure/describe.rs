@@ -95,5 +95,23 @@ pub fn describe(s: &Structure, model: &FlatModel) -> String {
             }
         }
     }
+    let loops: Vec<usize> = s.blocks.iter().filter_map(|b| matches!(b.kind, BlockKind::Torn(_)).then_some(b.equations.len())).collect();
+    let tearing_vars: usize = s.blocks.iter().map(|b| if let BlockKind::Torn(t) = &b.kind { t.tearing_vars.len() } else { 0 }).sum();
+    let implicit = s.blocks.iter().filter(|b| matches!(b.kind, BlockKind::Implicit { .. })).count();
+    let sizes: Vec<String> = loops.iter().map(|n| n.to_string()).collect();
+    let _ = writeln!(
+        out,
+        "tearing: {} loops ({} equations), {tearing_vars} tearing variables; {implicit} scalar implicit equations",
+        loops.len(),
+        if sizes.is_empty() { "none".to_string() } else { sizes.join(" + ") }
+    );
+    match super::tearing::ode_form_obstacle(s, model) {
+        None => {
+            let _ = writeln!(out, "ODE form x' = f(t, x): available ({} Newton blocks, {} iteration variables)", loops.len() + implicit, tearing_vars + implicit);
+        }
+        Some((b, why)) => {
+            let _ = writeln!(out, "ODE form x' = f(t, x): not available: block {}: {why}", b + 1);
+        }
+    }
     out
 }

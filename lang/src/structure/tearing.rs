@@ -436,3 +436,22 @@ pub fn torn_loop_nonsingular(t: &TornLoop, rows: &[Vec<Quantity>]) -> bool {
     let residual_rows: Vec<Vec<usize>> = t.residual_equations.iter().map(|&e| through(e, None, &depends)).collect();
     t.tearing_vars.len() == t.residual_equations.len() && maximum_matching(&Bipartite::new(t.tearing_vars.len(), residual_rows)).is_perfect()
 }
+
+/// The first block that keeps the structure from an ODE form `x' = f(t, x)` evaluated block by
+/// block, with the reason: a torn loop or implicit equation whose iteration variable is a
+/// discrete unknown (Newton's method needs continuous ones). `None` when every block is an
+/// explicit assignment, a torn loop or a scalar implicit equation in continuous unknowns.
+pub fn ode_form_obstacle(s: &super::Structure, model: &crate::flat::FlatModel) -> Option<(usize, String)> {
+    for (b, block) in s.blocks.iter().enumerate() {
+        let iterated: &[Quantity] = match &block.kind {
+            super::blt::BlockKind::Explicit(_) => continue,
+            super::blt::BlockKind::Implicit { unknown, .. } => std::slice::from_ref(unknown),
+            super::blt::BlockKind::Torn(t) => &t.tearing_vars,
+        };
+        let discrete = |q: &&Quantity| s.roles.get(q.var.index()) == Some(&super::system::VarRole::Discrete);
+        if let Some(q) = iterated.iter().find(discrete) {
+            return Some((b, format!("the discrete unknown `{}` would be an iteration variable of Newton's method", s.name(model, *q))));
+        }
+    }
+    None
+}
