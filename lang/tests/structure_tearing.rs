@@ -126,3 +126,30 @@ fn a_chain_loop_needs_one_tearing_variable() {
         assert!(eval(&eq.residual(), &env).unwrap().abs() < 1e-9);
     }
 }
+
+#[test]
+fn a_power_balance_is_not_solved_by_dividing_by_a_loop_unknown() {
+    // P = v i with v = E - R i (a battery on a bus, models/hev_case1.hyb): `i := P / v` or
+    // `v := P / i` inside the loop would be 0 / 0 where the current passes through zero. The
+    // loop is torn through the linear equation instead.
+    let mut b = ModelBuilder::new("Bus");
+    let s = b.var("s");
+    let v = b.var("v");
+    let i = b.var("i");
+    let (e, r) = (b.param("E", 300.0), b.param("R", 0.1));
+    b.start(&s, 0.0, true);
+    b.eq(s.der(), i.clone());
+    let power = b.eq(time().call(Builtin::Sin) * 1000.0, &v * &i);
+    b.eq(v.clone(), &e - &r * &i);
+    let m = b.build();
+    let st = analyzed(&m);
+    let torn: Vec<_> = st.blocks.iter().filter_map(|b| if let BlockKind::Torn(t) = &b.kind { Some(t) } else { None }).collect();
+    assert_eq!(torn.len(), 1, "{}", describe(&st, &m));
+    let power_eq = st.equations.iter().position(|x| x.flat == power).unwrap();
+    assert_eq!(torn[0].residual_equations, [power_eq], "{}", describe(&st, &m));
+    // At t = 0 (P = 0) the blocks evaluate to finite values that solve the equations (one of
+    // the two roots i = 0, v = E or v = 0, i = E / R, depending on the guess).
+    let env = solve_blocks(&st, &m, &[(Quantity::new(s.id(), 0), 0.0)], 0.0).unwrap_or_else(|e| panic!("{e}"));
+    let (iv, vv) = (env.values[&Quantity::new(i.id(), 0)], env.values[&Quantity::new(v.id(), 0)]);
+    assert!(iv.is_finite() && vv.is_finite() && (iv * vv).abs() < 1e-9 && (vv - (300.0 - 0.1 * iv)).abs() < 1e-9, "i = {iv}, v = {vv}");
+}

@@ -11,7 +11,9 @@
 //! by the factor of `q` (or by the right-hand side, for `q` in a denominator) is safe wherever
 //! the equation determines `q` at all: that factor is the residual's derivative in `q` up to a
 //! nonzero factor, so it vanishes only where a Newton iteration would be singular as well.
-//! Everything else (user functions and tables of `q`, `min`/`max`/`abs`, periodic functions,
+//! Within a loop that argument fails (the loop may determine `q` where this one equation does
+//! not), so there a divisor with another unknown of the loop is refused
+//! ([`solve_for_dividing`]): `P = v i` is not solved for `v` as `P / i`. Everything else (user functions and tables of `q`, `min`/`max`/`abs`, periodic functions,
 //! even powers) stays iterative.
 //!
 //! # Tearing
@@ -43,20 +45,31 @@ const EXHAUSTIVE_BUDGET: usize = 50_000;
 /// `residual = 0` solved for `q`, when the solution is unique and symbolic (see the module
 /// documentation); `None` leaves the equation to a numerical iteration.
 pub fn solve_for(residual: &Expr, q: Quantity, symbols: &mut DerivedSymbols) -> Option<Expr> {
+    solve_for_dividing(residual, q, symbols, &|_| true)
+}
+
+/// [`solve_for`], where every divisor the solution introduces (the factor of `q`, or the
+/// right-hand side for `q` in a denominator) satisfies `divisor_ok`. Within a loop a divisor
+/// with another unknown of the loop is refused: `P = v i` solved for `v` as `P / i` is 0 / 0
+/// wherever `i` passes through zero, although the loop as a whole determines `v` there.
+pub fn solve_for_dividing(residual: &Expr, q: Quantity, symbols: &mut DerivedSymbols, divisor_ok: &dyn Fn(&Expr) -> bool) -> Option<Expr> {
     // The established linear solution first, so that equations it handles keep their form.
     if let Some(s) = solve_linear(residual, q, symbols) {
-        return Some(s);
+        let coefficient = partial_derivative(residual, q, symbols).ok()?;
+        if divisor_ok(&coefficient) {
+            return Some(s);
+        }
     }
     let has_q = |x: &Expr| any_node(x, &mut |y| symbols.leaf_quantity(y) == Some(q));
     if !has_q(residual) {
         return None;
     }
     if let Some((coefficient, rest)) = linear_parts(residual, &has_q) {
-        if !is_zero(&coefficient) && !has_zero_branch(&coefficient) {
+        if !is_zero(&coefficient) && !has_zero_branch(&coefficient) && divisor_ok(&coefficient) {
             return Some(simplify(&neg(div(rest, coefficient))));
         }
     }
-    invert(residual, Expr::Const(0.0), &has_q).map(|s| simplify(&s))
+    invert(residual, Expr::Const(0.0), &has_q, divisor_ok).map(|s| simplify(&s))
 }
 
 /// Whether an `if` coefficient is zero in one of its branches: there the equation would not
@@ -97,7 +110,7 @@ fn linear_parts(e: &Expr, has_q: &dyn Fn(&Expr) -> bool) -> Option<(Expr, Expr)>
 }
 
 /// Solves `e = r` for the one occurrence of `q` in `e` by inverting the operations on its path.
-fn invert(e: &Expr, r: Expr, has_q: &dyn Fn(&Expr) -> bool) -> Option<Expr> {
+fn invert(e: &Expr, r: Expr, has_q: &dyn Fn(&Expr) -> bool, divisor_ok: &dyn Fn(&Expr) -> bool) -> Option<Expr> {
     use BinaryOp::*;
     let one = |a: &Expr, b: &Expr| match (has_q(a), has_q(b)) {
         (true, false) => Some(true),
@@ -106,41 +119,41 @@ fn invert(e: &Expr, r: Expr, has_q: &dyn Fn(&Expr) -> bool) -> Option<Expr> {
     };
     match e {
         Expr::Var(_) | Expr::Der(_) if has_q(e) => Some(r),
-        Expr::Neg(a) => invert(a, neg(r), has_q),
+        Expr::Neg(a) => invert(a, neg(r), has_q, divisor_ok),
         Expr::Binary(op, a, b) => {
             let in_a = one(a, b)?;
             let (a, b) = ((**a).clone(), (**b).clone());
             match (op, in_a) {
-                (Add, true) => invert(&a, sub(r, b), has_q),
-                (Add, false) => invert(&b, sub(r, a), has_q),
-                (Sub, true) => invert(&a, add(r, b), has_q),
-                (Sub, false) => invert(&b, sub(a, r), has_q),
-                (Mul, true) => invert(&a, div(r, b), has_q),
-                (Mul, false) => invert(&b, div(r, a), has_q),
-                (Div, true) => invert(&a, mul(r, b), has_q),
-                (Div, false) => invert(&b, div(a, r), has_q),
+                (Add, true) => invert(&a, sub(r, b), has_q, divisor_ok),
+                (Add, false) => invert(&b, sub(r, a), has_q, divisor_ok),
+                (Sub, true) => invert(&a, add(r, b), has_q, divisor_ok),
+                (Sub, false) => invert(&b, sub(a, r), has_q, divisor_ok),
+                (Mul, true) if divisor_ok(&b) => invert(&a, div(r, b), has_q, divisor_ok),
+                (Mul, false) if divisor_ok(&a) => invert(&b, div(r, a), has_q, divisor_ok),
+                (Div, true) => invert(&a, mul(r, b), has_q, divisor_ok),
+                (Div, false) if divisor_ok(&r) => invert(&b, div(a, r), has_q, divisor_ok),
                 (Pow, true) => {
                     let c = constant(&b)?;
                     // Finite only for a >= 0 (a non-integer exponent), where it is one-to-one.
                     (c.fract() != 0.0 && c.is_finite()).then_some(())?;
-                    invert(&a, pow(r, Expr::Const(1.0 / c)), has_q)
+                    invert(&a, pow(r, Expr::Const(1.0 / c)), has_q, divisor_ok)
                 }
                 (Pow, false) => {
                     let c = constant(&a)?;
                     (c > 0.0 && c != 1.0 && c.is_finite()).then_some(())?;
-                    invert(&b, div(builtin(Builtin::Log, vec![r]), Expr::Const(c.ln())), has_q)
+                    invert(&b, div(builtin(Builtin::Log, vec![r]), Expr::Const(c.ln())), has_q, divisor_ok)
                 }
                 _ => None,
             }
         }
         Expr::If(cond, a, b) if !has_q(cond) && has_q(a) && has_q(b) => {
-            let sa = invert(a, r.clone(), has_q)?;
-            let sb = invert(b, r, has_q)?;
+            let sa = invert(a, r.clone(), has_q, divisor_ok)?;
+            let sb = invert(b, r, has_q, divisor_ok)?;
             Some(if_then_else((**cond).clone(), sa, sb))
         }
         Expr::Builtin(f, args) => {
             let x = match (f, &args[..]) {
-                (Builtin::Smooth, [_, x]) => return invert(x, r, has_q),
+                (Builtin::Smooth, [_, x]) => return invert(x, r, has_q, divisor_ok),
                 (_, [x]) => x,
                 _ => return None,
             };
@@ -154,7 +167,7 @@ fn invert(e: &Expr, r: Expr, has_q: &dyn Fn(&Expr) -> bool) -> Option<Expr> {
                 Builtin::NoEvent => builtin(Builtin::NoEvent, vec![r]),
                 _ => return None,
             };
-            invert(x, inverse, has_q)
+            invert(x, inverse, has_q, divisor_ok)
         }
         _ => None,
     }
@@ -373,10 +386,13 @@ pub fn tear_loop(equations: &[SysEquation], rows: &[Vec<Quantity>], eqs: &[usize
         }
     }
     let mut solutions = BTreeMap::new();
+    // The divisor test reads the symbols while the solver may add derivative variables.
+    let reader = symbols.clone();
+    let divisor_ok = |x: &Expr| !any_node(x, &mut |y| reader.leaf_quantity(y).is_some_and(|q| local.contains_key(&q)));
     for (e, vs) in vars_of.iter().enumerate() {
         let residual = equations[eqs[e]].residual();
         for &v in vs {
-            if let Some(s) = solve_for(&residual, unknowns[v], symbols) {
+            if let Some(s) = solve_for_dividing(&residual, unknowns[v], symbols, &divisor_ok) {
                 solutions.insert((e, v), s);
             }
         }
