@@ -109,6 +109,24 @@ fn linear_parts(e: &Expr, has_q: &dyn Fn(&Expr) -> bool) -> Option<(Expr, Expr)>
     }
 }
 
+/// Whether a leaf for which `hit` holds occurs in `e` where the value of `e` varies with it:
+/// not only in conditions, relations, indices or piecewise constant functions (`1 / eta` or
+/// `eta` by the sign of a power is a factor that never vanishes, whatever the power).
+fn varies_with(e: &Expr, hit: &dyn Fn(&Expr) -> bool) -> bool {
+    use BinaryOp::*;
+    match e {
+        Expr::Const(_) | Expr::Bool(_) | Expr::Time | Expr::Local(_) | Expr::Pre(_) | Expr::Not(_) => false,
+        Expr::Var(_) | Expr::Der(_) => hit(e),
+        Expr::Neg(a) => varies_with(a, hit),
+        Expr::Binary(Add | Sub | Mul | Div | Pow, a, b) => varies_with(a, hit) || varies_with(b, hit),
+        Expr::Binary(..) => false,
+        Expr::If(_, a, b) => varies_with(a, hit) || varies_with(b, hit),
+        Expr::Select { elements, .. } => elements.iter().any(|x| varies_with(x, hit)),
+        Expr::Builtin(Builtin::Sign | Builtin::Floor | Builtin::Ceil | Builtin::Integer | Builtin::Sample | Builtin::Edge | Builtin::Initial, _) => false,
+        Expr::Builtin(_, args) | Expr::Call(_, args) | Expr::Table(_, args) => args.iter().any(|x| varies_with(x, hit)),
+    }
+}
+
 /// Solves `e = r` for the one occurrence of `q` in `e` by inverting the operations on its path.
 fn invert(e: &Expr, r: Expr, has_q: &dyn Fn(&Expr) -> bool, divisor_ok: &dyn Fn(&Expr) -> bool) -> Option<Expr> {
     use BinaryOp::*;
@@ -388,7 +406,7 @@ pub fn tear_loop(equations: &[SysEquation], rows: &[Vec<Quantity>], eqs: &[usize
     let mut solutions = BTreeMap::new();
     // The divisor test reads the symbols while the solver may add derivative variables.
     let reader = symbols.clone();
-    let divisor_ok = |x: &Expr| !any_node(x, &mut |y| reader.leaf_quantity(y).is_some_and(|q| local.contains_key(&q)));
+    let divisor_ok = |x: &Expr| !varies_with(x, &|y| reader.leaf_quantity(y).is_some_and(|q| local.contains_key(&q)));
     for (e, vs) in vars_of.iter().enumerate() {
         let residual = equations[eqs[e]].residual();
         for &v in vs {
