@@ -792,13 +792,6 @@ impl CompiledProblem {
         breakpoints.dedup();
         let slots = QuantitySlots { symbols: &structure.symbols, quantities, known: known_slots, extra, pres, samples: sample_slots, initial: initial_slot };
 
-        // Parameters (after `--set`) are constants of the run: folded into the hot tapes, their
-        // arithmetic (`(n - 1) / n`, a pow's exponent) is done once here, not at every call.
-        let fold = |e: &Expr| crate::structure::expr::rewrite(e, &mut |x| match x {
-            Expr::Var(v) => known.get(v).map(|&c| Expr::Const(c)),
-            _ => None,
-        });
-        let residuals: Vec<Expr> = residuals.iter().map(fold).collect();
         let residual_tape = compile_outputs(&residuals, &slots, model).map_err(|e| vec![tape_error("residual", e)])?;
         let output_tape = compile_outputs(&output_exprs, &slots, model).map_err(|e| vec![tape_error("outputs", e)])?;
         let relation_tape = compile_outputs(&relations.iter().map(|r| Expr::binary(r.op, r.lhs.clone(), r.rhs.clone())).collect::<Vec<_>>(), &slots, model)
@@ -824,7 +817,6 @@ impl CompiledProblem {
         let mut sweep = Vec::new();
         for (e, q) in &sweep_exprs {
             let Some(&slot) = slots.quantities.get(q) else { continue };
-            let e = &fold(e);
             let tape = compile_outputs(std::slice::from_ref(e), &slots, model).map_err(|e| vec![tape_error("explicit solutions", e)])?;
             sweep.push((e.clone(), tape, slot));
         }
@@ -868,9 +860,7 @@ impl CompiledProblem {
         }
         let mut compiled_algorithms = Vec::new();
         for (alg, source) in algorithms.iter().zip(&model.algorithms) {
-            let mut alg = alg.clone();
-            hybrid::map_statement_exprs(&mut alg.body, &mut |e| fold(e));
-            let tape = compile_algorithm(&alg, &slots, model).map_err(|e| vec![tape_error("algorithm", e)])?;
+            let tape = compile_algorithm(alg, &slots, model).map_err(|e| vec![tape_error("algorithm", e)])?;
             let assigned = tape.assigned.iter().map(|v| slots.extra.get(v).copied()).collect();
             let mut reinits = Vec::new();
             for &v in &tape.reinits {
