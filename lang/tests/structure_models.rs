@@ -56,22 +56,6 @@ fn state_select_always_that_cannot_hold_is_reported() {
     assert!(s.warnings.iter().any(|w| w.code == ErrorCode::IndexReduction && w.message.contains("`y`")), "{:?}", s.warnings);
 }
 
-/// Two inertias joined by an ideal gear, speeds only.
-fn gear() -> FlatModel {
-    let mut b = ModelBuilder::new("Gear");
-    let w1 = b.var("inertia1.w");
-    let w2 = b.var("inertia2.w");
-    let t1 = b.var("gear.flange_a.tau");
-    let t2 = b.var("gear.flange_b.tau");
-    let ratio = b.param("gear.ratio", 3.5);
-    let j1 = b.param("inertia1.J", 0.2);
-    let j2 = b.param("inertia2.J", 1.5);
-    b.eq_in("inertia1", &j1 * w1.der(), time().call(Builtin::Sin) * 10.0 - &t1);
-    b.eq_in("inertia2", &j2 * w2.der(), &t2 - &w2 * 0.1);
-    b.eq_in("gear", w2.clone(), &ratio * &w1);
-    b.eq_in("gear", t1.clone(), &ratio * &t2);
-    b.build()
-}
 
 #[test]
 fn ideal_gear_leaves_one_state() {

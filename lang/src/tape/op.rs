@@ -333,36 +333,8 @@ pub enum Op {
 impl Op {
     /// The register this instruction writes, if any.
     pub fn written(&self) -> Option<Reg> {
-        use Op::*;
-        match *self {
-            Copy { dst, .. }
-            | Add { dst, .. }
-            | Sub { dst, .. }
-            | Mul { dst, .. }
-            | Div { dst, .. }
-            | SubMul { dst, .. }
-            | SubDiv { dst, .. }
-            | SubSub { dst, .. }
-            | MulSub { dst, .. }
-            | MulMul { dst, .. }
-            | DivMul { dst, .. }
-            | AddMul { dst, .. }
-            | PowI { dst, .. }
-            | Neg { dst, .. }
-            | Sqrt { dst, .. }
-            | Exp { dst, .. }
-            | Abs { dst, .. }
-            | Pow { dst, .. }
-            | Min { dst, .. }
-            | Max { dst, .. }
-            | Unary { dst, .. }
-            | Binary { dst, .. }
-            | Select { dst, .. }
-            | Table { dst, .. }
-            | IfSelect { dst, .. } => Some(dst),
-            LoopGuard { counter, .. } => Some(counter),
-            Jump { .. } | JumpIfFalse { .. } | ForCheck { .. } | ForTest { .. } | Assert { .. } | End => None,
-        }
+        let mut op = *self;
+        op.written_mut().copied()
     }
 
     /// The register this instruction writes, to retarget it (the compiler's copy coalescing).

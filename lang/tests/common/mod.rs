@@ -359,3 +359,21 @@ pub fn pendulum(select_y: bool) -> FlatModel {
     b.eq(x.clone().pow(2.0) + y.clone().pow(2.0), l.pow(2.0));
     b.build()
 }
+
+/// Two inertias joined by an ideal gear (ratio r): `J1 w1' = 10 sin t - r tau2`,
+/// `J2 w2' = tau2 - 0.1 w2`, `w2 = r w1`. Index 2; one state `w1`.
+pub fn gear() -> FlatModel {
+    let mut b = ModelBuilder::new("Gear");
+    let w1 = b.var("inertia1.w");
+    let w2 = b.var("inertia2.w");
+    let t1 = b.var("gear.flange_a.tau");
+    let t2 = b.var("gear.flange_b.tau");
+    let ratio = b.param("gear.ratio", 3.5);
+    let j1 = b.param("inertia1.J", 0.2);
+    let j2 = b.param("inertia2.J", 1.5);
+    b.eq_in("inertia1", &j1 * w1.der(), time().call(Builtin::Sin) * 10.0 - &t1);
+    b.eq_in("inertia2", &j2 * w2.der(), &t2 - &w2 * 0.1);
+    b.eq_in("gear", w2.clone(), &ratio * &w1);
+    b.eq_in("gear", t1.clone(), &ratio * &t2);
+    b.build()
+}
