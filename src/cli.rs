@@ -130,6 +130,10 @@ struct SimulateArgs {
     /// at every solver point.
     #[arg(long, value_name = "DT")]
     interval: Option<f64>,
+    /// Write the table as Parquet too (`DIR/<model>.parquet`: `time` and the same columns as
+    /// the CSV, all DOUBLE), for pandas and polars.
+    #[arg(long)]
+    parquet: bool,
     /// After the run, the UN ECE R101 Annex 8 regression: run the model at several initial SOCs
     /// (its top-level parameter `soc_start`; 2 runs at a time), fit the fuel economy against
     /// the stored-energy balance and report the value at zero balance and r^2; writes
@@ -193,7 +197,7 @@ impl RunArgs {
         }
         let stop = self.stop.or(cycle_duration).unwrap_or(1.0);
         let settings =
-            crate::simulate::RunSettings { solver: self.solver, stop, rtol: self.rtol, atol: self.atol, step: self.step, vars, interval: None };
+            crate::simulate::RunSettings { solver: self.solver, stop, rtol: self.rtol, atol: self.atol, step: self.step, vars, interval: None, parquet: false };
         settings.validate()?;
         Ok(settings)
     }
@@ -318,7 +322,7 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
     }
     let settings = args.run.settings(args.vars.clone(), cycle.as_ref().map(|c| c.duration()));
     let settings = match settings.and_then(|s| {
-        let s = crate::simulate::RunSettings { interval: args.interval, ..s };
+        let s = crate::simulate::RunSettings { interval: args.interval, parquet: args.parquet, ..s };
         s.validate().map(|_| s)
     }) {
         Ok(s) => s,
@@ -366,7 +370,8 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
         println!("  ... ({} more in {})", s.final_values.len() - shown.len(), report.csv.display());
     }
     print!("{}", crate::report::render(&s.report));
-    println!("wrote {}, {} and {}", report.csv.display(), report.summary.display(), report.report_csv.display());
+    let parquet = report.parquet.as_ref().map(|p| format!("{}, ", p.display())).unwrap_or_default();
+    println!("wrote {}, {parquet}{} and {}", report.csv.display(), report.summary.display(), report.report_csv.display());
     if !args.no_html {
         let opts = page_options(cycle.as_ref(), &options.library_paths);
         match crate::html::write_run_page_with(&args.out, &s.model, &opts) {

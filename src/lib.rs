@@ -11,6 +11,7 @@ pub mod model_tests;
 pub mod plot;
 pub mod render;
 pub mod report;
+pub mod results;
 pub mod simulate;
 
 use std::path::{Path, PathBuf};

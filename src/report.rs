@@ -77,6 +77,9 @@ pub const REPORT_VARIABLES: [&str; 25] = [
     "s_nom",
 ];
 
+/// Report variables whose absence is not worth a mention (`missing` leaves them out).
+const OPTIONAL_REPORT_VARIABLES: [&str; 4] = ["E_engine_brake_shaft", "E_mech_brake_wheel", "soc_start", "s_nom"];
+
 /// Time series of the report variables at every solver point.
 #[derive(Clone, Debug, Default)]
 pub struct Series {
@@ -261,7 +264,7 @@ pub fn compute(series: &Series, cycle: Option<(&str, &[Phase])>) -> Report {
     let eta_engine_mean = final_of("eta_engine_mean").or_else(|| ratio(final_of("E_engine")?, final_of("E_fuel")?));
     let missing = REPORT_VARIABLES
         .iter()
-        .filter(|n| !matches!(**n, "E_engine_brake_shaft" | "E_mech_brake_wheel" | "soc_start" | "s_nom"))
+        .filter(|n| !OPTIONAL_REPORT_VARIABLES.contains(n))
         .filter(|n| !series.values.contains_key(**n) && !series.parameters.contains_key(**n))
         .map(|n| n.to_string())
         .collect();
@@ -399,6 +402,12 @@ fn pct(x: Option<f64>) -> String {
 pub fn render(report: &Report) -> String {
     use std::fmt::Write;
     let mut s = String::new();
+    // A model with none of the report variables (a component test, a Test Set problem) has no
+    // report to show: one line says so instead of a table of dashes.
+    if report.missing.len() == REPORT_VARIABLES.len() - OPTIONAL_REPORT_VARIABLES.len() {
+        s.push_str("report: none (the model has none of the report variables of models/README.md)\n");
+        return s;
+    }
     let _ = writeln!(s, "report{}:", report.cycle.as_ref().map_or(String::new(), |c| format!(" ({c})")));
     let _ = writeln!(
         s,

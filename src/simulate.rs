@@ -1,7 +1,8 @@
 //! `hybc simulate`: front end, structure, compiled problem, integrator, result files.
 //!
 //! Results go to `DIR/<model>.csv` (time and the chosen variables at every accepted step) and
-//! `DIR/<model>.summary.json`. Both are written to a temporary file in `DIR` and renamed, so a
+//! `DIR/<model>.summary.json` (and with `--parquet` the table as `DIR/<model>.parquet`,
+//! `src/results.rs`). All are written to a temporary file in `DIR` and renamed, so a
 //! reader never sees half a file. When the solver fails, the points computed before the failure
 //! are still written and the summary says `partial: true`.
 
@@ -36,6 +37,8 @@ pub struct RunSettings {
     pub vars: Option<String>,
     /// Write the CSV on this time grid (interpolated) instead of at every solver point.
     pub interval: Option<f64>,
+    /// Write the table as Parquet too (`<model>.parquet`).
+    pub parquet: bool,
 }
 
 impl RunSettings {
@@ -247,6 +250,8 @@ impl HybridProblem for CompiledDae<'_> {
 #[derive(Debug)]
 pub struct RunReport {
     pub csv: PathBuf,
+    /// `<model>.parquet` with `--parquet`: the CSV's table.
+    pub parquet: Option<PathBuf>,
     pub summary: PathBuf,
     /// `<model>.report.csv`: the report's phase rows.
     pub report_csv: PathBuf,
@@ -440,49 +445,22 @@ pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path, cy
     let report = crate::report::compute(&series, cycle.map(|c| (c.name.as_str(), c.phases.as_slice())));
     drop(series);
 
+    let header: Vec<&str> = std::iter::once("time").chain(columns.iter().map(|&k| names[k].as_str())).collect();
+    write_atomically(&csv_path, |file| {
+        let mut table = crate::results::CsvTable::new(file, &header)?;
+        crate::results::for_each_row(problem, &solution, settings.interval, &columns, |t, row| table.push(t, row))?;
+        table.finish()
+    })?;
+    let parquet_path = settings.parquet.then(|| out.join(format!("{model}.parquet")));
+    if let Some(path) = &parquet_path {
+        write_atomically(path, |file| {
+            let mut table = crate::results::ParquetTable::new(file, &header)?;
+            crate::results::for_each_row(problem, &solution, settings.interval, &columns, |t, row| table.push(t, row))?;
+            table.finish()
+        })?;
+    }
     let mut values = vec![0.0; names.len()];
     let mut final_values = Vec::new();
-    write_atomically(&csv_path, |file| {
-        let mut w = csv::Writer::from_writer(file);
-        let header = std::iter::once("time").chain(columns.iter().map(|&k| names[k].as_str()));
-        w.write_record(header)?;
-        let write_row = |w: &mut csv::Writer<&mut std::fs::File>, t: f64, values: &[f64]| {
-            let row = std::iter::once(t).chain(columns.iter().map(|&c| values[c]));
-            w.write_record(row.map(|x| format!("{x:e}")))
-        };
-        let times = solution.times();
-        match settings.interval {
-            None => {
-                for (k, &t) in times.iter().enumerate() {
-                    restore_discrete_state(problem, times, k);
-                    problem.outputs(t, solution.z(k), &mut values);
-                    write_row(&mut w, t, &values)?;
-                }
-            }
-            Some(dt) => {
-                // Grid points k dt up to the last solver point, and that point itself: z
-                // interpolated linearly between the solver points around each, the discrete
-                // state as it is after the events at that time.
-                let mut z = vec![0.0; problem.len()];
-                let last = times.last().copied().unwrap_or(0.0);
-                let grid = (0..).map(|k| k as f64 * dt).take_while(|&t| t < last).chain(std::iter::once(last));
-                for t in grid.take_while(|_| !times.is_empty()) {
-                    let j = times.partition_point(|&x| x <= t).clamp(1, times.len()) - 1;
-                    let k = (j + 1).min(times.len() - 1);
-                    let (t0, t1) = (times[j], times[k]);
-                    let a = if t1 > t0 { (t - t0) / (t1 - t0) } else { 0.0 };
-                    for (i, zi) in z.iter_mut().enumerate() {
-                        *zi = solution.z(j)[i] + a * (solution.z(k)[i] - solution.z(j)[i]);
-                    }
-                    problem.restore_discrete_state(t, true);
-                    problem.outputs(t, &z, &mut values);
-                    write_row(&mut w, t, &values)?;
-                }
-            }
-        }
-        w.flush()?;
-        Ok(())
-    })?;
     if let Some((t, z)) = solution.last() {
         problem.outputs(t, z, &mut values);
         final_values = columns.iter().map(|&c| FinalValue { name: names[c].clone(), value: values[c] }).collect();
@@ -502,5 +480,5 @@ pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path, cy
     write_atomically(&report_path, |f| f.write_all(crate::report::phases_csv(&summary.report).as_bytes()))?;
     let text = serde_json::to_string_pretty(&summary).map_err(|e| format!("cannot write the summary: {e}"))?;
     write_atomically(&summary_path, |f| f.write_all(text.as_bytes()))?;
-    Ok(RunReport { csv: csv_path, summary: summary_path, report_csv: report_path, summary_data: summary })
+    Ok(RunReport { csv: csv_path, parquet: parquet_path, summary: summary_path, report_csv: report_path, summary_data: summary })
 }

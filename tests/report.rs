@@ -4,12 +4,9 @@
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn hybc(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_hybc")).args(args).output().expect("run hybc");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
+mod support;
+use support::{hybc, out_dir};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -17,12 +14,6 @@ fn root() -> PathBuf {
 
 fn model(name: &str) -> String {
     root().join("tests/report").join(name).display().to_string()
-}
-
-fn out_dir(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hybc-report-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
 }
 
 fn json(path: &Path) -> Value {
@@ -148,7 +139,8 @@ fn a_model_without_report_variables_gets_an_empty_report() {
     let (r, stdout, _) = run_nedc(&root().join("tests/sim/cycle_distance.hyb").display().to_string(), "none", &["--rtol", "1e-7"]);
     assert!(r["driver"].is_null() && r["energy"].is_null() && r["correction"].is_null(), "{r}");
     assert!(phase(&r, "ECE")["fuel_l"].is_null());
-    assert!(stdout.contains("driver: not available"), "{stdout}");
+    // Printed: one line, not a table of dashes.
+    assert!(stdout.contains("report: none") && !stdout.contains("not in the model"), "{stdout}");
 }
 
 /// tests/report/r101.hyb: FE = 5 - 2 (soc_start - 0.6) l/100 km, dE = -1 MJ (soc_start - 0.6)

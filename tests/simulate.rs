@@ -314,3 +314,54 @@ fn a_zero_nominal_is_an_error_at_the_variable() {
     assert!(stderr.contains("the nominal value of `x` is 0; it must be finite and nonzero"), "{stderr}");
     assert!(stderr.contains("bad_nominal.hyb:4:3"), "{stderr}");
 }
+
+/// The Parquet table read back with the parquet crate's own reader: its column names and every
+/// value equal the CSV's (the CSV prints the shortest form that reads back to the same f64, so
+/// the comparison is exact); rows split over row groups (`ROW_GROUP_ROWS`) read back in order.
+fn parquet_equals_csv(parquet: &Path, csv: &Path) -> usize {
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    use parquet::record::RowAccessor;
+    let table = Table::read(csv);
+    let file = std::fs::File::open(parquet).unwrap_or_else(|e| panic!("{}: {e}", parquet.display()));
+    let reader = SerializedFileReader::new(file).expect("a Parquet file");
+    let schema = reader.metadata().file_metadata().schema_descr();
+    let names: Vec<String> = schema.columns().iter().map(|c| c.name().to_string()).collect();
+    assert_eq!(names, table.header);
+    let mut n = 0;
+    for (k, row) in reader.get_row_iter(None).expect("rows").enumerate() {
+        let row = row.expect("row");
+        for (c, want) in table.rows[k].iter().enumerate() {
+            assert_eq!(row.get_double(c).expect("a DOUBLE"), *want, "row {k}, column {}", table.header[c]);
+        }
+        n += 1;
+    }
+    assert_eq!(n, table.rows.len());
+    n
+}
+
+#[test]
+fn parquet_output_holds_the_csv_table() {
+    let out = out_dir("parquet");
+    let dir = out.to_str().unwrap();
+    // Every solver point: more rows than one row group.
+    let (code, stdout, stderr) = hybc(&["simulate", "examples/rc_circuit.hyb", "--stop", "5", "--rtol", "1e-9", "--parquet", "--out", dir]);
+    assert_eq!(code, 0, "{stdout}\n{stderr}");
+    assert!(stdout.contains("RCCircuit.parquet"), "{stdout}");
+    let rows = parquet_equals_csv(&out.join("RCCircuit.parquet"), &out.join("RCCircuit.csv"));
+    assert!(rows > hybc::results::ROW_GROUP_ROWS, "{rows} rows fit one row group: the test should span two");
+    // A grid and a variable selection.
+    let (code, stdout, stderr) =
+        hybc(&["simulate", "examples/rc_circuit.hyb", "--stop", "5", "--interval", "0.5", "--vars", "C1.*", "--parquet", "--out", dir]);
+    assert_eq!(code, 0, "{stdout}\n{stderr}");
+    assert_eq!(parquet_equals_csv(&out.join("RCCircuit.parquet"), &out.join("RCCircuit.csv")), 11);
+    no_temporaries(&out);
+}
+
+#[test]
+fn a_failing_run_keeps_partial_results_in_parquet_too() {
+    let out = out_dir("blowup-parquet");
+    let (code, stdout, stderr) = hybc(&["simulate", "tests/sim/blowup.hyb", "--stop", "2", "--parquet", "--out", out.to_str().unwrap()]);
+    assert_eq!(code, 1, "{stdout}\n{stderr}");
+    assert!(parquet_equals_csv(&out.join("Blowup.parquet"), &out.join("Blowup.csv")) > 10);
+    no_temporaries(&out);
+}
