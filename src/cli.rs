@@ -107,6 +107,12 @@ struct CompareArgs {
     /// Do not write `DIR/compare.html` (the table and the Fig. 8.3-style bars).
     #[arg(long)]
     no_html: bool,
+    /// Correct each hybrid's fuel economy by the UN ECE R101 Annex 8 regression (as
+    /// `hybc simulate --r101`: 4 more runs at initial SOCs around its `soc_start`) instead of
+    /// its single run's stored-energy balance; a phase whose fit has r^2 < 0.64 keeps the
+    /// single-run correction. The status column says which.
+    #[arg(long)]
+    r101: bool,
     /// How each model is run; default cycle `nedc` and `--step 0.01` (the vehicle models'
     /// settings) unless given.
     #[command(flatten)]
@@ -436,7 +442,7 @@ fn compare(args: &CompareArgs) -> ExitCode {
         None => files.iter().position(|f| f.file_name().is_some_and(|n| n == "base.hyb")).unwrap_or(0),
     };
     let started = std::time::Instant::now();
-    let mut rows = crate::compare::run_all(&files, &args.libs, &run);
+    let mut rows = crate::compare::run_all(&files, &args.libs, &run, args.r101);
     // Files of base classes (`partial model`, e.g. models/phv_common.hyb) are not models: left
     // out of the table, with a note (the base row is never left out).
     let base_file = files[base].clone();
@@ -452,7 +458,8 @@ fn compare(args: &CompareArgs) -> ExitCode {
     let cycle = run.cycle.clone().or_else(|| run.cycle_file.as_ref().map(|f| f.display().to_string())).unwrap_or_default();
     print!("{}", crate::compare::to_text(&header, &cells));
     let title = format!(
-        "Fuel economy on {cycle} (l/100 km; SOC-corrected by the stored-energy balance where the model has `E_stored`), dFE = improvement over {} in % (design document Table 8.2)",
+        "Fuel economy on {cycle} (l/100 km; SOC-corrected {} where the model has `E_stored`), dFE = improvement over {} in % (design document Table 8.2)",
+        if args.r101 { "by the UN ECE R101 regression over initial SOCs (see the status column)" } else { "by the stored-energy balance" },
         rows[base].model
     );
     let write = || -> Result<(), String> {

@@ -45,6 +45,8 @@ pub struct Outcome {
     pub report: Report,
     pub failure: Option<String>,
     pub seconds: f64,
+    /// The model's parameter `soc_start`, if it has one (the centre of the R101 levels).
+    pub soc_start: Option<f64>,
 }
 
 impl Prepared {
@@ -62,7 +64,8 @@ impl Prepared {
         let integration = crate::simulate::integrate(&mut problem, &self.settings, false)?;
         let series = Series::from_solution(&mut problem, &integration.solution);
         let report = crate::report::compute(&series, self.cycle.as_ref().map(|c| (c.name.as_str(), c.phases.as_slice())));
-        Ok(Outcome { report, failure: integration.failure, seconds: started.elapsed().as_secs_f64() })
+        let soc_start = problem.known_values().iter().find(|(n, _)| n == "soc_start").map(|(_, v)| *v);
+        Ok(Outcome { report, failure: integration.failure, seconds: started.elapsed().as_secs_f64(), soc_start })
     }
 }
 
@@ -115,6 +118,9 @@ pub struct Row {
     pub model: String,
     pub file: PathBuf,
     pub result: Result<Outcome, String>,
+    /// With `--r101`, for a model with `E_stored` and `soc_start`: the regression over initial
+    /// SOCs, whose value at zero balance replaces the single-run correction where r^2 >= 0.64.
+    pub regression: Option<crate::report::Regression>,
 }
 
 /// Whether a failure says the file's class is partial (a base class such as
@@ -123,23 +129,35 @@ pub fn is_partial_class(error: &str) -> bool {
     error.contains("is a partial class and cannot be simulated")
 }
 
-/// Runs every file (2 workers).
-pub fn run_all(files: &[PathBuf], libs: &[PathBuf], run: &RunArgs) -> Vec<Row> {
+/// Runs every file (2 workers); with `r101`, the R101 regression too for each model that has
+/// `soc_start` and `E_stored` (4 more runs each, [`r101_levels`]).
+pub fn run_all(files: &[PathBuf], libs: &[PathBuf], run: &RunArgs, r101: bool) -> Vec<Row> {
     parallel_map(files, 2, |file| {
         let model = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let result = prepare(file, None, libs, run).and_then(|p| p.run(&run.set));
+        let prepared = prepare(file, None, libs, run);
+        let result = prepared.as_ref().map_err(Clone::clone).and_then(|p| p.run(&run.set));
         let result = result.and_then(|o| match &o.failure {
             Some(f) => Err(format!("the simulation failed: {f}")),
             None => Ok(o),
         });
-        Row { model, file: file.clone(), result }
+        let regression = match (&prepared, &result) {
+            (Ok(p), Ok(o)) if r101 && o.report.phases.iter().any(|p| p.delta_E_stored_J.is_some()) => o.soc_start.map(|soc| self::r101(p, &run.set, &r101_levels(soc))),
+            _ => None,
+        };
+        Row { model, file: file.clone(), result, regression }
     })
 }
 
-/// The fuel economy a comparison uses for a phase: corrected where available.
-fn fe(report: &Report, phase: &str) -> Option<f64> {
+/// The fuel economy a comparison uses for a phase: the R101 regression's value at zero balance
+/// where there is one with r^2 >= 0.64, else corrected by the stored-energy balance where
+/// available, else uncorrected.
+fn fe(report: &Report, regression: Option<&crate::report::Regression>, phase: &str) -> Option<f64> {
+    let regressed = regression
+        .and_then(|r| r.phases.iter().find(|p| p.name == phase))
+        .filter(|p| p.r_squared_ok == Some(true))
+        .and_then(|p| p.fuel_economy_at_zero_balance_l_100km);
     let p = report.phases.iter().find(|p| p.name == phase)?;
-    p.fuel_economy_corrected_l_100km.or(p.fuel_economy_l_100km)
+    regressed.or(p.fuel_economy_corrected_l_100km).or(p.fuel_economy_l_100km)
 }
 
 fn fe_uncorrected(report: &Report, phase: &str) -> Option<f64> {
@@ -166,7 +184,7 @@ pub fn table(rows: &[Row], base: usize) -> (Vec<String>, Vec<Vec<String>>) {
     for h in ["eta_engine %", "eta_hybrid %", "closure %", "v_err max m/s", "run s", "status"] {
         header.push(h.into());
     }
-    let base_report = rows.get(base).and_then(|r| r.result.as_ref().ok()).map(|o| &o.report);
+    let base_fe = |p: &str| rows.get(base).and_then(|r| Some(fe(&r.result.as_ref().ok()?.report, r.regression.as_ref(), p))).flatten();
     let f = |x: Option<f64>, d: usize| x.filter(|v| v.is_finite()).map_or(String::new(), |v| format!("{v:.d$}"));
     let mut cells = Vec::new();
     for (i, row) in rows.iter().enumerate() {
@@ -175,12 +193,12 @@ pub fn table(rows: &[Row], base: usize) -> (Vec<String>, Vec<Vec<String>>) {
             Ok(o) => {
                 let r = &o.report;
                 for p in &phases {
-                    let value = fe(r, p);
+                    let value = fe(r, row.regression.as_ref(), p);
                     c.push(f(value, 3));
                     let delta = if i == base {
                         None
                     } else {
-                        match (value, base_report.and_then(|b| fe(b, p))) {
+                        match (value, base_fe(p)) {
                             (Some(v), Some(b)) if b > 0.0 => Some((b - v) / b * 100.0),
                             _ => None,
                         }
@@ -196,7 +214,13 @@ pub fn table(rows: &[Row], base: usize) -> (Vec<String>, Vec<Vec<String>>) {
                 c.push(f(r.driver.as_ref().map(|d| d.v_err_max_mps), 3));
                 c.push(format!("{:.1}", o.seconds));
                 let corrected = r.phases.iter().any(|p| p.fuel_economy_corrected_l_100km.is_some());
-                let what = if corrected { "SOC-corrected" } else { "uncorrected" };
+                let regressed = row.regression.as_ref().map(|g| g.phases.iter().filter(|p| p.r_squared_ok == Some(true)).count());
+                let what = match regressed {
+                    Some(n) if n > 0 => format!("R101 regression ({n} of {} phases)", row.regression.as_ref().map_or(0, |g| g.phases.len())),
+                    Some(_) => "SOC-corrected (R101 regression r^2 < 0.64)".to_string(),
+                    None if corrected => "SOC-corrected".to_string(),
+                    None => "uncorrected".to_string(),
+                };
                 c.push(if i == base { format!("ok, {what} (base)") } else { format!("ok, {what}") });
             }
             Err(e) => {

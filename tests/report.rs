@@ -216,6 +216,39 @@ fn compare_two_models_and_a_failing_one() {
     assert!(md.contains("| toy |") && md.contains("| r101 | 5.000 | x |") && md.contains("Table 8.2"), "{md}");
 }
 
+/// `hybc compare --r101`: the offset toy's fuel economy is the regression's value at zero
+/// balance, 5 l/100 km in every phase (r^2 = 1 by construction, tests/report/r101.hyb), where
+/// without `--r101` it is 4.8 as run; the model without `soc_start` keeps its own.
+#[test]
+fn compare_with_the_r101_regression() {
+    let fe_of = |extra: &[&str], test: &str| {
+        let out = out_dir(test);
+        let o = out.display().to_string();
+        let (toy, offset) = (model("toy.hyb"), model("r101_offset.hyb"));
+        let args = [&["compare", &toy, &offset, "--base", &toy, "--out", &o, "--adaptive", "--no-html"][..], extra].concat();
+        let (code, stdout, stderr) = hybc(&args);
+        assert_eq!(code, 0, "{stdout}\n{stderr}");
+        let mut r = csv::Reader::from_path(out.join("compare.csv")).unwrap();
+        let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+        let rows: Vec<Vec<String>> = r.records().map(|x| x.unwrap().iter().map(String::from).collect()).collect();
+        let col = |h: &str| header.iter().position(|x| x == h).unwrap();
+        let offset = rows.iter().find(|r| r[0] == "r101_offset").expect("offset row");
+        let phases: Vec<f64> = ["ECE", "EUDC", "NEDC"].iter().map(|p| offset[col(&format!("{p} FE l/100km"))].parse().unwrap()).collect();
+        (phases, offset[col("status")].clone())
+    };
+    let (regressed, status) = fe_of(&["--r101"], "compare-r101");
+    for fe in &regressed {
+        close(*fe, 5.0, 2e-4, "FE at zero balance (3 decimals in the table)");
+    }
+    assert!(status.contains("R101 regression (3 of 3 phases)"), "{status}");
+    let (single, status) = fe_of(&[], "compare-single");
+    // The toy has no `s_nom`, so no single-run correction: its fuel economy as run, 4.8.
+    assert_eq!(status, "ok, uncorrected");
+    for fe in &single {
+        close(*fe, 4.8, 2e-4, "FE as run");
+    }
+}
+
 /// models/base.hyb on the NEDC: the report's phases reproduce models/README.md's figures and
 /// the energy balance at the primary shaft closes within 0.5 % (Fig. 4.4.1.4 flows).
 #[test]
