@@ -196,6 +196,10 @@ impl DaeProblem for CompiledDae<'_> {
         }
     }
 
+    fn jacobian_entries(&mut self, t: f64, z: &[f64], zp: &[f64], cj: f64, init: bool, entries: &mut [f64]) -> bool {
+        !self.padded() && self.problem.jacobian_entries(t, z, zp, cj, init, entries)
+    }
+
     fn jacobian_pattern(&self) -> Option<Vec<Vec<usize>>> {
         (!self.padded()).then(|| self.problem.jacobian_pattern())
     }

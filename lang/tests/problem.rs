@@ -72,6 +72,39 @@ fn sparse_columns_share_tangent_sweeps() {
     assert!(p.jacobian_sweeps() <= 3, "{} sweeps", p.jacobian_sweeps());
 }
 
+/// The matrices as pattern entries (what the sparse LU takes) hold the dense matrices' values
+/// bit for bit, a row listed twice in a column as two entries adding up to it, and the dense
+/// matrices are zero off the pattern; the pendulum's state chain x' = vx gives such entries.
+#[test]
+fn jacobian_entries_are_the_dense_matrices_on_the_pattern() {
+    for m in [pendulum(false), tank_chain(12)] {
+        let mut p = compiled(&m, &[]).unwrap();
+        let n = p.len();
+        let z: Vec<f64> = (0..n).map(|i| 0.3 + 0.1 * i as f64).collect();
+        let zp: Vec<f64> = (0..n).map(|i| -0.2 + 0.05 * i as f64).collect();
+        let pattern = p.jacobian_pattern();
+        let n_entries: usize = pattern.iter().map(Vec::len).sum();
+        for init in [false, true] {
+            let mut dense = vec![0.0; n * n];
+            assert!(if init { p.initialization_jacobian(0.0, &z, &zp, &mut dense) } else { p.jacobian(0.0, &z, &zp, 2.5, &mut dense) });
+            let mut entries = vec![f64::NAN; n_entries];
+            assert!(p.jacobian_entries(0.0, &z, &zp, 2.5, init, &mut entries));
+            assert!(!p.jacobian_entries(0.0, &z, &zp, 2.5, init, &mut entries[1..]), "a buffer that does not fit is refused");
+            let mut summed = vec![0.0; n * n];
+            let mut k = 0;
+            for (j, rows) in pattern.iter().enumerate() {
+                for &i in rows {
+                    summed[j * n + i] += entries[k];
+                    k += 1;
+                }
+            }
+            for (a, b) in summed.iter().zip(&dense) {
+                assert_eq!(a.to_bits(), b.to_bits(), "init {init}: {a} vs {b}");
+            }
+        }
+    }
+}
+
 fn jacobian_matches_finite_differences_for(m: &FlatModel) {
     let mut p = compiled(m, &[]).unwrap();
     let n = p.len();

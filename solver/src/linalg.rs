@@ -247,6 +247,17 @@ impl LinearSystem {
             self.pattern_asked = true;
             self.sparse = problem.jacobian_pattern().and_then(|rows| SparseLu::new(z.len(), &rows));
         }
+        // The sparse LU takes the pattern's entries straight from the problem when it gives them.
+        if let Some(sparse) = &mut self.sparse {
+            let (cj, init) = match which {
+                Matrix::Iteration { cj } => (cj, false),
+                Matrix::Initialization { .. } => (1.0, true),
+            };
+            if (!init || self.analytic_initialization) && self.analytic != Some(false) && problem.jacobian_entries(t, z, zp, cj, init, sparse.entries_mut()) {
+                stats.lu_factorizations += 1;
+                return sparse.factor_entries();
+            }
+        }
         if let (Matrix::Initialization { .. }, true) = (which, self.analytic_initialization) {
             if problem.initialization_jacobian(t, z, zp, self.lu.matrix_mut()) {
                 return self.factor(stats);

@@ -127,6 +127,18 @@ pub trait DaeProblem {
         None
     }
 
+    /// The matrix of [`jacobian`](Self::jacobian) (`init: false`) or of
+    /// [`initialization_jacobian`](Self::initialization_jacobian) (`init: true`)
+    /// as its pattern's entries: `entries` holds one value per entry of
+    /// [`jacobian_pattern`](Self::jacobian_pattern), column by column in its
+    /// order (a row listed twice in a column: the two values are added).
+    /// Returns `false` (the default) to have the dense matrix assembled
+    /// instead. Spares a sparse factorization the `n × n` matrix.
+    fn jacobian_entries(&mut self, t: f64, z: &[f64], zp: &[f64], cj: f64, init: bool, entries: &mut [f64]) -> bool {
+        let _ = (t, z, zp, cj, init, entries);
+        false
+    }
+
     /// Which components of `z` the local error test weighs (`mask`, all true on
     /// entry; the states are always tested). A problem may leave out algebraic
     /// variables that follow the states without derivatives (`y = g(x)`),

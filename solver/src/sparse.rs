@@ -27,6 +27,10 @@ pub(crate) struct SparseLu {
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
     values: Vec<f64>,
+    /// For each entry of the pattern as the problem lists it (duplicates
+    /// included), its place in `values`; and the problem's values of them.
+    entry_slot: Vec<usize>,
+    entries: Vec<f64>,
     col_max: Vec<f64>,
     /// COLAMD's column order, fixed with the pattern.
     col_perm: Perm<usize>,
@@ -50,14 +54,17 @@ impl SparseLu {
         }
         let mut col_ptr = Vec::with_capacity(n + 1);
         let mut row_idx = Vec::with_capacity(nnz);
+        let mut entry_slot = Vec::with_capacity(nnz);
         col_ptr.push(0);
-        for column in rows {
-            let mut column = column.clone();
+        for listed in rows {
+            let mut column = listed.clone();
             column.sort_unstable();
             column.dedup();
             if column.last().is_some_and(|&i| i >= n) {
                 return None;
             }
+            let start = row_idx.len();
+            entry_slot.extend(listed.iter().map(|i| start + column.partition_point(|r| r < i)));
             row_idx.extend(column);
             col_ptr.push(row_idx.len());
         }
@@ -74,6 +81,8 @@ impl SparseLu {
         Some(SparseLu {
             n,
             values: vec![0.0; row_idx.len()],
+            entries: vec![0.0; entry_slot.len()],
+            entry_slot,
             col_ptr,
             row_idx,
             col_max: vec![0.0; n],
@@ -92,13 +101,34 @@ impl SparseLu {
     /// the unknown (column) concerned.
     pub(crate) fn factor(&mut self, a: MatRef<'_, f64>) -> Result<(), (FailureKind, usize)> {
         for j in 0..self.n {
-            let mut m = 0.0f64;
             for k in self.col_ptr[j]..self.col_ptr[j + 1] {
-                let v = a[(self.row_idx[k], j)];
+                self.values[k] = a[(self.row_idx[k], j)];
+            }
+        }
+        self.factor_values()
+    }
+
+    /// The buffer for the problem's entries ([`DaeProblem::jacobian_entries`](crate::DaeProblem::jacobian_entries)).
+    pub(crate) fn entries_mut(&mut self) -> &mut [f64] {
+        &mut self.entries
+    }
+
+    /// Factors the matrix of the entries written into [`entries_mut`](Self::entries_mut).
+    pub(crate) fn factor_entries(&mut self) -> Result<(), (FailureKind, usize)> {
+        self.values.fill(0.0);
+        for (&slot, &v) in self.entry_slot.iter().zip(&self.entries) {
+            self.values[slot] += v;
+        }
+        self.factor_values()
+    }
+
+    fn factor_values(&mut self) -> Result<(), (FailureKind, usize)> {
+        for j in 0..self.n {
+            let mut m = 0.0f64;
+            for &v in &self.values[self.col_ptr[j]..self.col_ptr[j + 1]] {
                 if !v.is_finite() {
                     return Err((FailureKind::NonFiniteResidual, j));
                 }
-                self.values[k] = v;
                 m = m.max(v.abs());
             }
             self.col_max[j] = m;
@@ -170,6 +200,40 @@ mod tests {
         lu.solve(&mut b);
         let err = b.iter().zip(&x).map(|(u, v)| (u - v).abs()).fold(0.0, f64::max);
         assert!(err < 1e-12, "max error {err:e}");
+    }
+
+    /// The problem's entries, in its own order with a row listed twice in a
+    /// column, give the factorization of the matrix they add up to: the same
+    /// solution bit for bit as factoring the dense matrix.
+    #[test]
+    fn entries_with_duplicates_factor_their_sum() {
+        let n = 45;
+        let mut a = Mat::<f64>::zeros(n, n);
+        // Column j lists rows j + 1 (if any), j, and j again: two entries on the diagonal.
+        let mut rows = vec![Vec::new(); n];
+        let mut entries = Vec::new();
+        for j in 0..n {
+            if j + 1 < n {
+                rows[j].push(j + 1);
+                entries.push(0.5 + j as f64 * 0.01);
+                a[(j + 1, j)] = 0.5 + j as f64 * 0.01;
+            }
+            for part in [3.0, 1.0 + j as f64 * 0.02] {
+                rows[j].push(j);
+                entries.push(part);
+                a[(j, j)] += part;
+            }
+        }
+        let mut from_matrix = SparseLu::new(n, &rows).expect("sparse enough");
+        from_matrix.factor(a.as_ref()).unwrap();
+        let mut from_entries = SparseLu::new(n, &rows).expect("sparse enough");
+        from_entries.entries_mut().copy_from_slice(&entries);
+        from_entries.factor_entries().unwrap();
+        let (mut x, mut y): (Vec<f64>, Vec<f64>) = ((0..n).map(|i| (i as f64).cos()).collect(), vec![0.0; n]);
+        y.copy_from_slice(&x);
+        from_matrix.solve(&mut x);
+        from_entries.solve(&mut y);
+        assert!(x.iter().zip(&y).all(|(a, b)| a.to_bits() == b.to_bits()), "{x:?} vs {y:?}");
     }
 
     /// A structurally present but numerically dependent column is singular,

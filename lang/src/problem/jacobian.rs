@@ -94,6 +94,29 @@ impl ColoredJacobian {
         self.groups.len()
     }
 
+    /// The matrix of [`matrix`](Self::matrix) as the entries of the pattern ([`pattern`]
+    /// (Self::pattern), column by column): entry `k` of column `j` at `entries[start[j] + k]`.
+    /// The same values bit for bit; nothing else of `entries` is written.
+    pub(super) fn entries(&mut self, tape: &Tape, inputs: &[f64], seed: impl Fn(usize) -> (f64, f64), start: &[usize], entries: &mut [f64], ws: &mut Workspace) -> EvalStatus {
+        let mut status = EvalStatus::default();
+        let (z, zp, n_states) = (self.z_start, self.zp_start, self.n_states);
+        let Self { groups, rows, seeds, values, tangents, .. } = self;
+        for pass in groups.chunks(LANES) {
+            set_seeds(seeds, pass, z, zp, n_states, &seed);
+            let s = tape.eval_with_tangents(inputs, seeds, values, tangents, ws);
+            status = status.combine(s);
+            set_seeds(seeds, pass, z, zp, n_states, &|_| (0.0, 0.0));
+            for (lane, group) in pass.iter().enumerate() {
+                for &j in group {
+                    for (entry, &i) in entries[start[j]..].iter_mut().zip(&rows[j]) {
+                        *entry = tangents[i][lane];
+                    }
+                }
+            }
+        }
+        status
+    }
+
     /// Writes the matrix whose column `j` is `a_j dF/dz_j + b_j dF/dz'_j`, `(a_j, b_j) =
     /// seed(j)` (`z'_j` only for states), of the tape's outputs, column-major `n x n`, into
     /// `jac`: `(1, cj)` for every column gives the iteration matrix `dF/dz + cj dF/dz'`, `(0, 1)`

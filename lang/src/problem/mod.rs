@@ -72,6 +72,36 @@ enum Row {
     StateChain { state: usize, next: usize },
 }
 
+/// Where the matrices' entries lie in the list of [`CompiledProblem::jacobian_pattern`]: column
+/// `j` from `start[j]` (the tape's rows, then the state-chain rows), and the two entries of each
+/// state-chain row `z'[state] - z[next]`: `(entry in column state, entry in column next, state,
+/// next)`.
+#[derive(Clone, Debug)]
+struct EntryLayout {
+    start: Vec<usize>,
+    chains: Vec<(usize, usize, usize, usize)>,
+}
+
+impl EntryLayout {
+    fn new(tape_pattern: &[Vec<usize>], rows: &[Row]) -> Self {
+        let mut len: Vec<usize> = tape_pattern.iter().map(Vec::len).collect();
+        let mut chains = Vec::new();
+        for row in rows {
+            if let Row::StateChain { state, next } = *row {
+                chains.push((len[state], len[next], state, next));
+                len[state] += 1;
+                len[next] += 1;
+            }
+        }
+        let start: Vec<usize> = std::iter::once(0).chain(len.iter().scan(0, |sum, l| {
+            *sum += l;
+            Some(*sum)
+        })).collect();
+        let chains = chains.into_iter().map(|(a, b, state, next)| (start[state] + a, start[next] + b, state, next)).collect();
+        EntryLayout { start, chains }
+    }
+}
+
 /// The numerical DAE of a model; see the module documentation.
 #[derive(Clone, Debug)]
 pub struct CompiledProblem {
@@ -93,6 +123,7 @@ pub struct CompiledProblem {
     /// allocation), the discrete state only by the event handler.
     inputs: Vec<f64>,
     jacobian: jacobian::ColoredJacobian,
+    entry_layout: EntryLayout,
     events: Events,
     /// The explicitly solved equations of the sorted blocks, in block order, each with the slot
     /// of its unknown: evaluated in turn they give consistent guesses for everything but the
@@ -889,6 +920,7 @@ impl CompiledProblem {
         }
         inputs.extend_from_slice(&layout.values);
         let jacobian = jacobian::ColoredJacobian::new(&residual_tape, n, n_states, Z_START, zp_start);
+        let entry_layout = EntryLayout::new(jacobian.pattern(), &rows);
         let relation_text = relations.iter().map(|r| model.expr_to_string(&Expr::binary(r.op, r.lhs.clone(), r.rhs.clone()), &[])).collect();
         let scratch = EventScratch {
             relations: vec![0.0; relations.len()],
@@ -942,6 +974,7 @@ impl CompiledProblem {
             start,
             nominal,
             inputs,
+            entry_layout,
             jacobian,
             events,
             sweep,
@@ -1053,6 +1086,32 @@ impl CompiledProblem {
             }
         }
         rows
+    }
+
+    /// The iteration matrix (`init` false) or the initialization matrix (`init` true) as the
+    /// entries of [`jacobian_pattern`](Self::jacobian_pattern), column by column (the values of
+    /// [`jacobian`](Self::jacobian) and [`initialization_jacobian`](Self::initialization_jacobian)
+    /// at those places, bit for bit; a row listed twice has two entries that add up to it).
+    /// False when the evaluation failed or `entries` does not fit the pattern.
+    pub fn jacobian_entries(&mut self, t: f64, z: &[f64], zp: &[f64], cj: f64, init: bool, entries: &mut [f64]) -> bool {
+        let ns = self.n_states();
+        let seed = move |j: usize| match (init, j < ns) {
+            (false, _) => (1.0, cj),
+            (true, true) => (0.0, 1.0),
+            (true, false) => (1.0, 0.0),
+        };
+        if self.entry_layout.start.last() != Some(&entries.len()) || !self.load_inputs(t, z, zp) {
+            return false;
+        }
+        let layout = &self.entry_layout;
+        if !self.jacobian.entries(&self.residual_tape, &self.inputs, seed, &layout.start, entries, &mut self.residual_ws).is_ok() {
+            return false;
+        }
+        for &(a, b, state, next) in &layout.chains {
+            entries[a] = seed(state).1;
+            entries[b] = -seed(next).0;
+        }
+        true
     }
 
     /// Column `j` of `jac` = `a_j dF/dz_j + b_j dF/dz'_j` with `(a_j, b_j) = seed(j)`.
