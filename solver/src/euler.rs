@@ -6,7 +6,7 @@ use crate::error::{FailureKind, StepError};
 use crate::events::{next_time_event, Instant};
 use crate::init::{residual_norm, Initializer};
 use crate::linalg::{LinearSystem, Matrix};
-use crate::options::{wrms, Options, StepControl};
+use crate::options::{largest_weighted, wrms, wrms_norm, Options, StepControl};
 use crate::problem::{Dims, EventKind, EventOutcome, HybridProblem};
 use crate::roots::RootFinder;
 use crate::solution::Stats;
@@ -627,7 +627,6 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
         }
         self.z_new.copy_from_slice(&self.z_pred);
         let mut first = 0.0;
-        let mut worst = 0;
         for m in 0..self.options.max_newton_iterations {
             self.stats.newton_iterations += 1;
             self.set_rates(cj);
@@ -648,10 +647,10 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
                 *d *= correction;
                 *z += *d;
             }
-            let (norm, imax) = wrms(&self.delta, &self.w);
-            worst = imax;
+            let norm = wrms_norm(&self.delta, &self.w);
+            let worst = |s: &Self| largest_weighted(&s.delta, &s.w);
             if !norm.is_finite() {
-                return Err((FailureKind::ConvergenceFailure, imax));
+                return Err((FailureKind::ConvergenceFailure, worst(self)));
             }
             if m == 0 {
                 first = norm;
@@ -670,7 +669,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             } else {
                 let rho = (norm / first).powf(1.0 / m as f64);
                 if rho > 0.9 {
-                    return Err((FailureKind::ConvergenceFailure, imax));
+                    return Err((FailureKind::ConvergenceFailure, worst(self)));
                 }
                 self.rate = rho / (1.0 - rho);
             }
@@ -680,7 +679,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
                 return Ok(());
             }
         }
-        Err((FailureKind::ConvergenceFailure, worst))
+        Err((FailureKind::ConvergenceFailure, largest_weighted(&self.delta, &self.w)))
     }
 
     /// Handles the roots located by the last step, then event iterations.

@@ -3,7 +3,7 @@
 
 use crate::error::{FailureKind, StepError};
 use crate::linalg::{LinearSystem, Matrix};
-use crate::options::{wrms, Options};
+use crate::options::{wrms, wrms_norm, Options};
 use crate::problem::DaeProblem;
 use crate::solution::Stats;
 
@@ -434,7 +434,7 @@ impl Initializer {
             self.linear.solve(&mut self.delta);
             gather(ns, &self.z_trial, &self.zp_trial, &mut self.u);
             options.weights(&self.u, &self.nominal, &mut self.w);
-            let natural = wrms(&self.delta, &self.w).0;
+            let natural = wrms_norm(&self.delta, &self.w);
             if !natural.is_finite() || natural > MAX_HELD_RATE * previous {
                 return None;
             }

@@ -145,14 +145,62 @@ impl Options {
 
 /// Weighted RMS norm `‖v‖` and the index of the largest weighted entry.
 pub(crate) fn wrms(v: &[f64], w: &[f64]) -> (f64, usize) {
+    (wrms_norm(v, w), largest_weighted(v, w))
+}
+
+/// The norm of [`wrms`] alone, for the hot loops (Newton iterations): the squares summed in four
+/// lanes, which the compiler vectorizes, without the search for the largest component.
+pub(crate) fn wrms_norm(v: &[f64], w: &[f64]) -> f64 {
+    let n = v.len().min(w.len());
+    let (v, w) = (&v[..n], &w[..n]);
+    let mut lanes = [0.0f64; 4];
+    let (vc, wc) = (v.chunks_exact(4), w.chunks_exact(4));
     let mut sum = 0.0;
+    for (a, b) in vc.remainder().iter().zip(wc.remainder()) {
+        sum += (a * b) * (a * b);
+    }
+    for (a, b) in vc.zip(wc) {
+        for k in 0..4 {
+            let x = a[k] * b[k];
+            lanes[k] += x * x;
+        }
+    }
+    sum += (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]);
+    (sum / v.len().max(1) as f64).sqrt()
+}
+
+/// The component with the largest weighted size `|v_i w_i|` (the last NaN if there is one),
+/// which errors name.
+pub(crate) fn largest_weighted(v: &[f64], w: &[f64]) -> usize {
     let (mut imax, mut vmax) = (0, -1.0);
     for (i, (v, w)) in v.iter().zip(w).enumerate() {
         let x = (v * w).abs();
-        sum += x * x;
         if x > vmax || x.is_nan() {
             (imax, vmax) = (i, x);
         }
     }
-    ((sum / v.len().max(1) as f64).sqrt(), imax)
+    imax
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The four-lane sum agrees with the plain one to rounding, for lengths with and without a
+    /// remainder; a NaN makes the norm NaN and is the component named.
+    #[test]
+    fn wrms_norm_is_the_weighted_rms() {
+        for n in [0, 1, 3, 4, 7, 64, 101] {
+            let v: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin() * 1e3).collect();
+            let w: Vec<f64> = (0..n).map(|i| 1.0 / (1.0 + i as f64)).collect();
+            let plain = (v.iter().zip(&w).map(|(a, b)| (a * b) * (a * b)).sum::<f64>() / n.max(1) as f64).sqrt();
+            let fast = wrms_norm(&v, &w);
+            assert!((fast - plain).abs() <= 4.0 * f64::EPSILON * plain, "n = {n}: {fast} vs {plain}");
+        }
+        let (v, w) = ([1.0, f64::NAN, 3.0, 100.0, 2.0], [1.0; 5]);
+        assert!(wrms_norm(&v, &w).is_nan());
+        let (norm, worst) = wrms(&v, &w);
+        assert!(norm.is_nan() && worst == 1, "{norm} {worst}");
+        assert_eq!(largest_weighted(&[1.0, -5.0, 3.0], &[1.0, 1.0, 2.0]), 2, "|v w| = 1, 5, 6");
+    }
 }
