@@ -107,6 +107,12 @@ struct CompareArgs {
     /// Do not write `DIR/compare.html` (the table and the Fig. 8.3-style bars).
     #[arg(long)]
     no_html: bool,
+    /// Correct each hybrid's fuel economy by the UN ECE R101 Annex 8 regression (as
+    /// `hybc simulate --r101`: 4 more runs at initial SOCs around its `soc_start`) instead of
+    /// its single run's stored-energy balance; a phase whose fit has r^2 < 0.64 keeps the
+    /// single-run correction. The status column says which.
+    #[arg(long)]
+    r101: bool,
     /// How each model is run; default cycle `nedc` and `--step 0.01` (the vehicle models'
     /// settings) unless given.
     #[command(flatten)]
@@ -130,6 +136,10 @@ struct SimulateArgs {
     /// at every solver point.
     #[arg(long, value_name = "DT")]
     interval: Option<f64>,
+    /// Write the table as Parquet too (`DIR/<model>.parquet`: `time` and the same columns as
+    /// the CSV, all DOUBLE), for pandas and polars.
+    #[arg(long)]
+    parquet: bool,
     /// After the run, the UN ECE R101 Annex 8 regression: run the model at several initial SOCs
     /// (its top-level parameter `soc_start`; 2 runs at a time), fit the fuel economy against
     /// the stored-energy balance and report the value at zero balance and r^2; writes
@@ -193,7 +203,7 @@ impl RunArgs {
         }
         let stop = self.stop.or(cycle_duration).unwrap_or(1.0);
         let settings =
-            crate::simulate::RunSettings { solver: self.solver, stop, rtol: self.rtol, atol: self.atol, step: self.step, vars, interval: None };
+            crate::simulate::RunSettings { solver: self.solver, stop, rtol: self.rtol, atol: self.atol, step: self.step, vars, interval: None, parquet: false };
         settings.validate()?;
         Ok(settings)
     }
@@ -318,7 +328,7 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
     }
     let settings = args.run.settings(args.vars.clone(), cycle.as_ref().map(|c| c.duration()));
     let settings = match settings.and_then(|s| {
-        let s = crate::simulate::RunSettings { interval: args.interval, ..s };
+        let s = crate::simulate::RunSettings { interval: args.interval, parquet: args.parquet, ..s };
         s.validate().map(|_| s)
     }) {
         Ok(s) => s,
@@ -366,7 +376,8 @@ fn simulate(args: &SimulateArgs) -> ExitCode {
         println!("  ... ({} more in {})", s.final_values.len() - shown.len(), report.csv.display());
     }
     print!("{}", crate::report::render(&s.report));
-    println!("wrote {}, {} and {}", report.csv.display(), report.summary.display(), report.report_csv.display());
+    let parquet = report.parquet.as_ref().map(|p| format!("{}, ", p.display())).unwrap_or_default();
+    println!("wrote {}, {parquet}{} and {}", report.csv.display(), report.summary.display(), report.report_csv.display());
     if !args.no_html {
         let opts = page_options(cycle.as_ref(), &options.library_paths);
         match crate::html::write_run_page_with(&args.out, &s.model, &opts) {
@@ -431,7 +442,7 @@ fn compare(args: &CompareArgs) -> ExitCode {
         None => files.iter().position(|f| f.file_name().is_some_and(|n| n == "base.hyb")).unwrap_or(0),
     };
     let started = std::time::Instant::now();
-    let mut rows = crate::compare::run_all(&files, &args.libs, &run);
+    let mut rows = crate::compare::run_all(&files, &args.libs, &run, args.r101);
     // Files of base classes (`partial model`, e.g. models/phv_common.hyb) are not models: left
     // out of the table, with a note (the base row is never left out).
     let base_file = files[base].clone();
@@ -447,7 +458,8 @@ fn compare(args: &CompareArgs) -> ExitCode {
     let cycle = run.cycle.clone().or_else(|| run.cycle_file.as_ref().map(|f| f.display().to_string())).unwrap_or_default();
     print!("{}", crate::compare::to_text(&header, &cells));
     let title = format!(
-        "Fuel economy on {cycle} (l/100 km; SOC-corrected by the stored-energy balance where the model has `E_stored`), dFE = improvement over {} in % (design document Table 8.2)",
+        "Fuel economy on {cycle} (l/100 km; SOC-corrected {} where the model has `E_stored`), dFE = improvement over {} in % (design document Table 8.2)",
+        if args.r101 { "by the UN ECE R101 regression over initial SOCs (see the status column)" } else { "by the stored-energy balance" },
         rows[base].model
     );
     let write = || -> Result<(), String> {

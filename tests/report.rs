@@ -4,12 +4,9 @@
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn hybc(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_hybc")).args(args).output().expect("run hybc");
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
+mod support;
+use support::{hybc, out_dir};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -17,12 +14,6 @@ fn root() -> PathBuf {
 
 fn model(name: &str) -> String {
     root().join("tests/report").join(name).display().to_string()
-}
-
-fn out_dir(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hybc-report-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
 }
 
 fn json(path: &Path) -> Value {
@@ -148,7 +139,8 @@ fn a_model_without_report_variables_gets_an_empty_report() {
     let (r, stdout, _) = run_nedc(&root().join("tests/sim/cycle_distance.hyb").display().to_string(), "none", &["--rtol", "1e-7"]);
     assert!(r["driver"].is_null() && r["energy"].is_null() && r["correction"].is_null(), "{r}");
     assert!(phase(&r, "ECE")["fuel_l"].is_null());
-    assert!(stdout.contains("driver: not available"), "{stdout}");
+    // Printed: one line, not a table of dashes.
+    assert!(stdout.contains("report: none") && !stdout.contains("not in the model"), "{stdout}");
 }
 
 /// tests/report/r101.hyb: FE = 5 - 2 (soc_start - 0.6) l/100 km, dE = -1 MJ (soc_start - 0.6)
@@ -222,6 +214,39 @@ fn compare_two_models_and_a_failing_one() {
     assert!(rows[2][col("status")].starts_with("failed: ") && rows[2][col("status")].contains("cycle"), "{:?}", rows[2]);
     let md = std::fs::read_to_string(out.join("compare.md")).unwrap();
     assert!(md.contains("| toy |") && md.contains("| r101 | 5.000 | x |") && md.contains("Table 8.2"), "{md}");
+}
+
+/// `hybc compare --r101`: the offset toy's fuel economy is the regression's value at zero
+/// balance, 5 l/100 km in every phase (r^2 = 1 by construction, tests/report/r101.hyb), where
+/// without `--r101` it is 4.8 as run; the model without `soc_start` keeps its own.
+#[test]
+fn compare_with_the_r101_regression() {
+    let fe_of = |extra: &[&str], test: &str| {
+        let out = out_dir(test);
+        let o = out.display().to_string();
+        let (toy, offset) = (model("toy.hyb"), model("r101_offset.hyb"));
+        let args = [&["compare", &toy, &offset, "--base", &toy, "--out", &o, "--adaptive", "--no-html"][..], extra].concat();
+        let (code, stdout, stderr) = hybc(&args);
+        assert_eq!(code, 0, "{stdout}\n{stderr}");
+        let mut r = csv::Reader::from_path(out.join("compare.csv")).unwrap();
+        let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+        let rows: Vec<Vec<String>> = r.records().map(|x| x.unwrap().iter().map(String::from).collect()).collect();
+        let col = |h: &str| header.iter().position(|x| x == h).unwrap();
+        let offset = rows.iter().find(|r| r[0] == "r101_offset").expect("offset row");
+        let phases: Vec<f64> = ["ECE", "EUDC", "NEDC"].iter().map(|p| offset[col(&format!("{p} FE l/100km"))].parse().unwrap()).collect();
+        (phases, offset[col("status")].clone())
+    };
+    let (regressed, status) = fe_of(&["--r101"], "compare-r101");
+    for fe in &regressed {
+        close(*fe, 5.0, 2e-4, "FE at zero balance (3 decimals in the table)");
+    }
+    assert!(status.contains("R101 regression (3 of 3 phases)"), "{status}");
+    let (single, status) = fe_of(&[], "compare-single");
+    // The toy has no `s_nom`, so no single-run correction: its fuel economy as run, 4.8.
+    assert_eq!(status, "ok, uncorrected");
+    for fe in &single {
+        close(*fe, 4.8, 2e-4, "FE as run");
+    }
 }
 
 /// models/base.hyb on the NEDC: the report's phases reproduce models/README.md's figures and
