@@ -44,6 +44,10 @@ pub struct Table2D {
 pub enum TableData {
     OneD(Table1D),
     TwoD(Table2D),
+    /// A partial derivative of a 1-D or 2-D table (index reduction differentiates table calls):
+    /// `d^n base / d arg[wrt[0]] ... d arg[wrt[n-1]]`, argument positions 0-based and sorted.
+    /// Built by [`TableData::partial`], which never nests it.
+    Partial { base: Box<TableData>, wrt: Vec<usize> },
 }
 
 /// How a 1-D table interpolates between breakpoints.
@@ -242,6 +246,17 @@ impl Table2D {
         (d1, d2)
     }
 
+    /// `d^2 y / du1 du2`: constant in each cell of the bilinear interpolation, 0 where either
+    /// argument is clamped.
+    pub fn mixed_partial(&self, u1: f64, u2: f64) -> f64 {
+        let Some((s1, s2, c)) = self.cell(u1, u2) else { return f64::NAN };
+        if s1.inside && s2.inside {
+            (c.y11 - c.y10 - c.y01 + c.y00) / (s1.width * s2.width)
+        } else {
+            0.0
+        }
+    }
+
     fn cell(&self, u1: f64, u2: f64) -> Option<(Segment, Segment, Corners)> {
         let n2 = self.u2.len();
         if self.y.len() != self.u1.len() * n2 {
@@ -304,28 +319,87 @@ impl TableData {
         match self {
             TableData::OneD(_) => 1,
             TableData::TwoD(_) => 2,
+            TableData::Partial { base, .. } => base.arity(),
         }
     }
 
-    /// The value at `args` (linear / bilinear); NaN when `args` has the wrong length.
+    /// The partial derivative of this table along argument `arg` (0-based), as a table: the
+    /// base data is shared and the differentiation order recorded, so a derivative of a
+    /// derivative is again one `Partial` over the base.
+    pub fn partial(&self, arg: usize) -> TableData {
+        let (base, mut wrt) = match self {
+            TableData::Partial { base, wrt } => ((**base).clone(), wrt.clone()),
+            other => (other.clone(), Vec::new()),
+        };
+        wrt.push(arg);
+        wrt.sort_unstable();
+        TableData::Partial { base: Box::new(base), wrt }
+    }
+
+    /// The value at `args` (linear / bilinear, or the partial derivative for `Partial`); NaN
+    /// when `args` has the wrong length.
     pub fn eval(&self, args: &[f64]) -> f64 {
-        match (self, args) {
-            (TableData::OneD(t), [x]) => t.eval(*x),
-            (TableData::TwoD(t), [u1, u2]) => t.eval(*u1, *u2),
-            _ => f64::NAN,
+        match self {
+            TableData::Partial { base, wrt } => base.partial_value(args, wrt),
+            plain => plain.partial_value(args, &[]),
         }
     }
 
     /// Writes the partial derivative for each input into `out` (as many as fit; NaN when `args`
     /// has the wrong length).
     pub fn gradient(&self, args: &[f64], out: &mut [f64]) {
-        let (d1, d2) = match (self, args) {
-            (TableData::OneD(t), [x]) => (t.derivative(*x), f64::NAN),
-            (TableData::TwoD(t), [u1, u2]) => t.gradient(*u1, *u2),
-            _ => (f64::NAN, f64::NAN),
+        let (base, wrt): (&TableData, &[usize]) = match self {
+            TableData::Partial { base, wrt } => (base, wrt),
+            plain => (plain, &[]),
         };
-        for (o, d) in out.iter_mut().zip([d1, d2]).take(self.arity()) {
-            *o = d;
+        let mut by = Vec::with_capacity(wrt.len() + 1);
+        for (k, o) in out.iter_mut().enumerate().take(self.arity()) {
+            if wrt.is_empty() {
+                // The common case allocates nothing.
+                *o = base.partial_value(args, &[k]);
+                continue;
+            }
+            by.clear();
+            by.extend_from_slice(wrt);
+            by.push(k);
+            by.sort_unstable();
+            *o = base.partial_value(args, &by);
+        }
+    }
+
+    /// `d^n self / d arg[wrt[0]] ...` at `args` (`wrt`: argument positions, any order).
+    pub fn eval_partial(&self, args: &[f64], wrt: &[usize]) -> f64 {
+        let (base, mut by) = match self {
+            TableData::Partial { base, wrt: own } => (&**base, own.clone()),
+            plain => (plain, Vec::new()),
+        };
+        by.extend_from_slice(wrt);
+        by.sort_unstable();
+        base.partial_value(args, &by)
+    }
+
+    /// `d^n self / d arg[wrt[0]] ...` at `args` for a 1-D or 2-D table (`wrt` sorted). The
+    /// interpolation is linear in each argument, so a second derivative along the same argument
+    /// is 0; outside the breakpoints (clamped) every derivative along that argument is 0; at a
+    /// breakpoint the slope is that of the segment to its right ([`Segment::locate`]).
+    fn partial_value(&self, args: &[f64], wrt: &[usize]) -> f64 {
+        let count = |k: usize| wrt.iter().filter(|w| **w == k).count();
+        match (self, args) {
+            (TableData::OneD(t), [x]) => match count(0) {
+                0 => t.eval(*x),
+                1 => t.derivative(*x),
+                _ if x.is_nan() => f64::NAN,
+                _ => 0.0,
+            },
+            (TableData::TwoD(t), [u1, u2]) => match (count(0), count(1)) {
+                (0, 0) => t.eval(*u1, *u2),
+                (1, 0) => t.gradient(*u1, *u2).0,
+                (0, 1) => t.gradient(*u1, *u2).1,
+                (1, 1) => t.mixed_partial(*u1, *u2),
+                _ if u1.is_nan() || u2.is_nan() => f64::NAN,
+                _ => 0.0,
+            },
+            _ => f64::NAN,
         }
     }
 }

@@ -138,6 +138,7 @@ impl Dumper<'_> {
                 let shape = match &t.data {
                     TableData::OneD(d) => format!("1-D, {} points", d.x.len()),
                     TableData::TwoD(d) => format!("2-D, {}x{} points", d.u1.len(), d.u2.len()),
+                    TableData::Partial { wrt, .. } => format!("partial derivative along {wrt:?}"),
                 };
                 let units: Vec<String> = t.input_units.iter().map(|u| u.clone().unwrap_or_else(|| "?".to_string())).collect();
                 let _ =

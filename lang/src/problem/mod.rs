@@ -319,21 +319,6 @@ fn check_supported(model: &FlatModel, structure: &Structure) -> Result<(), Diagn
             errors.push(not_supported(format!("top-level input `{}` has no value source in the simulator yet", v.name)).at(v.span, "declared here"));
         }
     }
-    let n_tables = model.tables.len();
-    for eq in &structure.equations {
-        let mut partial = false;
-        for side in [&eq.lhs, &eq.rhs] {
-            side.visit(&mut |x| partial |= matches!(x, Expr::Table(t, _) if t.index() >= n_tables));
-        }
-        if partial {
-            let mut d = not_supported("the derivative of a table (from index reduction) is not supported by the simulator yet");
-            if let Some(flat) = eq.flat_equation(model) {
-                d = d.at(flat.span, "this equation is differentiated");
-            }
-            errors.push(d);
-            break;
-        }
-    }
     if errors.is_empty() {
         Ok(())
     } else {
@@ -569,6 +554,10 @@ impl CompiledProblem {
     /// Compiles `model` with its `structure`; `overrides` replace parameter values.
     pub fn new(model: &FlatModel, structure: &Structure, overrides: &[ParameterOverride]) -> Result<CompiledProblem, Diagnostics> {
         check_supported(model, structure)?;
+        // The structure's equations may call derivative functions and table partials it
+        // generated: the tapes are compiled from the model extended by them.
+        let extended = structure.symbols.compilation_model(model);
+        let model = extended.as_ref().unwrap_or(model);
         let known = known_values(model, overrides)?;
 
         // z = [states; unknowns without the states' derivatives].
@@ -781,7 +770,12 @@ impl CompiledProblem {
             e.visit(&mut |x| {
                 if let Expr::Table(t, args) = x {
                     if let (Some(table), [Expr::Time]) = (model.tables.get(t.index()), &args[..]) {
-                        if let crate::tables::TableData::OneD(d) = &table.data {
+                        // A partial derivative of a table of time jumps at the same breakpoints.
+                        let data = match &table.data {
+                            crate::tables::TableData::Partial { base, .. } => &**base,
+                            data => data,
+                        };
+                        if let crate::tables::TableData::OneD(d) = data {
                             breakpoints.extend(d.x.iter().copied().filter(|b| b.is_finite()));
                         }
                     }

@@ -7,7 +7,6 @@
 
 use super::diff::{DerivedSymbols, Quantity};
 use crate::flat::{apply_binary, Builtin, Expr, FlatModel, TableId, VarId, VarKind};
-use crate::tables::{Table1D, Table2D, TableData};
 use std::collections::BTreeMap;
 
 /// Values for evaluation: quantities (a variable and its derivatives), `pre` values, time.
@@ -127,7 +126,7 @@ fn eval_depth(e: &Expr, env: &Env, depth: usize) -> Result<f64, EvalError> {
             let vals = args.iter().map(ev).collect::<Result<Vec<_>, _>>()?;
             let (base, wrt) = env.symbols.map_or((*t, &[][..]), |s| s.resolve_table(*t));
             let table = env.model.tables.get(base.index()).ok_or(EvalError::UnknownTable(*t))?;
-            eval_table(&table.data, &vals, wrt)
+            table.data.eval_partial(&vals, wrt)
         }
         Expr::Select { elements, index } => {
             let i = ev(index)?;
@@ -149,53 +148,4 @@ fn eval_builtin(f: Builtin, a: &[f64]) -> f64 {
         // Continuous-time evaluation: no event is active (`initial`, `sample`, `edge`).
         _ => 0.0,
     })
-}
-
-/// The segment of sorted breakpoints `xs` holding `x`, and the position in it (0..1), with the
-/// end values held outside (then the slope is 0: `inside` is false).
-fn locate(xs: &[f64], x: f64) -> Option<(usize, f64, bool)> {
-    match xs.len() {
-        0 => None,
-        1 => Some((0, 0.0, false)),
-        _ if x <= xs[0] => Some((0, 0.0, x == xs[0])),
-        n if x >= xs[n - 1] => Some((n - 2, 1.0, false)),
-        n => {
-            // Right-continuous at breakpoints: x == xs[i] belongs to segment i.
-            let i = xs.partition_point(|b| *b <= x).saturating_sub(1).min(n - 2);
-            Some((i, (x - xs[i]) / (xs[i + 1] - xs[i]), true))
-        }
-    }
-}
-
-/// Value of a 1-D or 2-D table, or one of its partial derivatives (`wrt`: argument positions).
-fn eval_table(data: &TableData, args: &[f64], wrt: &[usize]) -> f64 {
-    let arg = |k: usize| args.get(k).copied().unwrap_or(0.0);
-    let count = |k: usize| wrt.iter().filter(|w| **w == k).count();
-    match data {
-        TableData::OneD(Table1D { x, y }) => {
-            let Some((i, s, inside)) = locate(x, arg(0)) else { return f64::NAN };
-            let y0 = y.get(i).copied().unwrap_or(f64::NAN);
-            let y1 = y.get(i + 1).copied().unwrap_or(y0);
-            match count(0) {
-                0 => y0 + s * (y1 - y0),
-                1 if inside => (y1 - y0) / (x[i + 1] - x[i]),
-                _ => 0.0,
-            }
-        }
-        TableData::TwoD(Table2D { u1, u2, y }) => {
-            let (Some((i, s, in1)), Some((j, t, in2))) = (locate(u1, arg(0)), locate(u2, arg(1))) else { return f64::NAN };
-            let n2 = u2.len();
-            let at = |a: usize, b: usize| y.get(a.min(u1.len() - 1) * n2 + b.min(n2 - 1)).copied().unwrap_or(f64::NAN);
-            let (y00, y01, y10, y11) = (at(i, j), at(i, j + 1), at(i + 1, j), at(i + 1, j + 1));
-            let h1 = if u1.len() > 1 { u1[i + 1] - u1[i] } else { 1.0 };
-            let h2 = if n2 > 1 { u2[j + 1] - u2[j] } else { 1.0 };
-            match (count(0), count(1)) {
-                (0, 0) => (1.0 - s) * ((1.0 - t) * y00 + t * y01) + s * ((1.0 - t) * y10 + t * y11),
-                (1, 0) if in1 => ((1.0 - t) * (y10 - y00) + t * (y11 - y01)) / h1,
-                (0, 1) if in2 => ((1.0 - s) * (y01 - y00) + s * (y11 - y10)) / h2,
-                (1, 1) if in1 && in2 => (y11 - y10 - y01 + y00) / (h1 * h2),
-                _ => 0.0,
-            }
-        }
-    }
 }

@@ -94,7 +94,10 @@ pub fn reduce_index(
                         if let Some(span) = span {
                             diag = diag.at(span, "this equation is part of a higher-index subsystem");
                         }
-                        return Err(vec![diag.help("functions with straight-line bodies are differentiated through; write this one without branches or loops, or its derivative inline, or avoid the constraint between states")]);
+                        if let super::diff::DiffError::Function { span, .. } = &e {
+                            diag = diag.also(*span, "this statement has no derivative");
+                        }
+                        return Err(vec![diag.help("functions are differentiated through assignments, `if`, `for` and `while`; write the function without the statement, or avoid the constraint between states")]);
                     }
                 };
                 let new = SysEquation { lhs, rhs, source: EquationSource::Derivative(l), flat: eq.flat, order: eq.order + 1 };
