@@ -175,6 +175,18 @@ impl Table1D {
     }
 
     /// The segment for `x`, or `None` for NaN or a table breaking the invariants.
+    /// The slope of the linear interpolation, with interior breakpoints on `side`.
+    fn slope_on(&self, x: f64, side: Side) -> f64 {
+        if self.y.len() != self.x.len() {
+            return f64::NAN;
+        }
+        match Segment::locate_on(&self.x, x, side) {
+            Some(seg) if seg.inside => (self.y[seg.i + 1] - self.y[seg.i]) / seg.width,
+            Some(_) => 0.0,
+            None => f64::NAN,
+        }
+    }
+
     fn segment(&self, x: f64) -> Option<Segment> {
         if self.y.len() != self.x.len() {
             return None;
@@ -232,7 +244,11 @@ impl Table2D {
 
     /// `(dy/du1, dy/du2)`, with the same conventions as [`Table1D::derivative`] in each input.
     pub fn gradient(&self, u1: f64, u2: f64) -> (f64, f64) {
-        let Some((s1, s2, c)) = self.cell(u1, u2) else { return (f64::NAN, f64::NAN) };
+        self.gradient_on(u1, u2, Side::Right)
+    }
+
+    fn gradient_on(&self, u1: f64, u2: f64, side: Side) -> (f64, f64) {
+        let Some((s1, s2, c)) = self.cell_on(u1, u2, side) else { return (f64::NAN, f64::NAN) };
         let d1 = if s1.inside {
             ((1.0 - s2.t) * (c.y10 - c.y00) + s2.t * (c.y11 - c.y01)) / s1.width
         } else {
@@ -247,9 +263,13 @@ impl Table2D {
     }
 
     /// `d^2 y / du1 du2`: constant in each cell of the bilinear interpolation, 0 where either
-    /// argument is clamped.
+    /// argument is clamped (cells taken as by [`Table2D::gradient`]).
     pub fn mixed_partial(&self, u1: f64, u2: f64) -> f64 {
-        let Some((s1, s2, c)) = self.cell(u1, u2) else { return f64::NAN };
+        self.mixed_partial_on(u1, u2, Side::Right)
+    }
+
+    fn mixed_partial_on(&self, u1: f64, u2: f64, side: Side) -> f64 {
+        let Some((s1, s2, c)) = self.cell_on(u1, u2, side) else { return f64::NAN };
         if s1.inside && s2.inside {
             (c.y11 - c.y10 - c.y01 + c.y00) / (s1.width * s2.width)
         } else {
@@ -258,12 +278,16 @@ impl Table2D {
     }
 
     fn cell(&self, u1: f64, u2: f64) -> Option<(Segment, Segment, Corners)> {
+        self.cell_on(u1, u2, Side::Right)
+    }
+
+    fn cell_on(&self, u1: f64, u2: f64, side: Side) -> Option<(Segment, Segment, Corners)> {
         let n2 = self.u2.len();
         if self.y.len() != self.u1.len() * n2 {
             return None;
         }
-        let s1 = Segment::locate(&self.u1, u1)?;
-        let s2 = Segment::locate(&self.u2, u2)?;
+        let s1 = Segment::locate_on(&self.u1, u1, side)?;
+        let s2 = Segment::locate_on(&self.u2, u2, side)?;
         let at = |i: usize, j: usize| self.y[i * n2 + j];
         let corners = Corners {
             y00: at(s1.i, s2.i),
@@ -292,12 +316,30 @@ struct Segment {
     inside: bool,
 }
 
+/// Which segment an interior breakpoint belongs to, for derivatives (values are continuous).
+#[derive(Clone, Copy, PartialEq)]
+enum Side {
+    /// The segment to its right: `[x_i, x_{i+1})`, so the last breakpoint is clamped (slope 0).
+    Right,
+    /// The segment to its left: `(x_i, x_{i+1}]`, and the first segment also holds `x_0`.
+    Left,
+}
+
 impl Segment {
     /// `None` for NaN input or fewer than 2 breakpoints.
     fn locate(bp: &[f64], x: f64) -> Option<Segment> {
+        Segment::locate_on(bp, x, Side::Right)
+    }
+
+    fn locate_on(bp: &[f64], x: f64, side: Side) -> Option<Segment> {
         let n = bp.len();
         if n < 2 || x.is_nan() {
             return None;
+        }
+        if side == Side::Left && x > bp[0] && x <= bp[n - 1] {
+            // Number of breakpoints < x: 1..n-1 here.
+            let i = bp.partition_point(|&b| b < x) - 1;
+            return Some(Segment { i, t: (x - bp[i]) / (bp[i + 1] - bp[i]), width: bp[i + 1] - bp[i], inside: true });
         }
         // Number of breakpoints <= x: 0 below the table, n at or beyond the last breakpoint.
         let k = bp.partition_point(|&b| b <= x);
@@ -340,34 +382,42 @@ impl TableData {
     /// when `args` has the wrong length.
     pub fn eval(&self, args: &[f64]) -> f64 {
         match self {
-            TableData::Partial { base, wrt } => base.partial_value(args, wrt),
-            plain => plain.partial_value(args, &[]),
+            TableData::Partial { base, wrt } => base.partial_value(args, wrt, Side::Left),
+            plain => plain.partial_value(args, &[], Side::Right),
         }
     }
 
     /// Writes the partial derivative for each input into `out` (as many as fit; NaN when `args`
-    /// has the wrong length).
+    /// has the wrong length). For a plain table an interior breakpoint takes the slope to its
+    /// right, for a `Partial` the one to its left (see [`TableData::eval_partial`]).
     pub fn gradient(&self, args: &[f64], out: &mut [f64]) {
-        let (base, wrt): (&TableData, &[usize]) = match self {
-            TableData::Partial { base, wrt } => (base, wrt),
-            plain => (plain, &[]),
+        let (base, wrt, side): (&TableData, &[usize], Side) = match self {
+            TableData::Partial { base, wrt } => (base, wrt, Side::Left),
+            plain => (plain, &[], Side::Right),
         };
-        let mut by = Vec::with_capacity(wrt.len() + 1);
+        let mut by = Vec::new();
         for (k, o) in out.iter_mut().enumerate().take(self.arity()) {
             if wrt.is_empty() {
-                // The common case allocates nothing.
-                *o = base.partial_value(args, &[k]);
+                // The common case (Jacobians of plain tables) allocates nothing.
+                *o = base.partial_value(args, &[k], side);
                 continue;
             }
             by.clear();
             by.extend_from_slice(wrt);
             by.push(k);
             by.sort_unstable();
-            *o = base.partial_value(args, &by);
+            *o = base.partial_value(args, &by, side);
         }
     }
 
-    /// `d^n self / d arg[wrt[0]] ...` at `args` (`wrt`: argument positions, any order).
+    /// `d^n self / d arg[wrt[0]] ...` at `args` (`wrt`: argument positions, any order), as the
+    /// simulator evaluates a [`TableData::Partial`]. The interpolation is linear in each
+    /// argument, so a second derivative along the same argument is 0, and outside the
+    /// breakpoints (clamped) every derivative along that argument is 0. At an interior breakpoint
+    /// a derivative is the slope of the segment to its *left* (the first breakpoint belongs to
+    /// the first segment): for a table of time, whose breakpoints are time events, the solver's
+    /// step that ends on the breakpoint then sees the slope of the segment it integrated over,
+    /// and the steps after the event see the next one.
     pub fn eval_partial(&self, args: &[f64], wrt: &[usize]) -> f64 {
         let (base, mut by) = match self {
             TableData::Partial { base, wrt: own } => (&**base, own.clone()),
@@ -375,27 +425,25 @@ impl TableData {
         };
         by.extend_from_slice(wrt);
         by.sort_unstable();
-        base.partial_value(args, &by)
+        base.partial_value(args, &by, Side::Left)
     }
 
-    /// `d^n self / d arg[wrt[0]] ...` at `args` for a 1-D or 2-D table (`wrt` sorted). The
-    /// interpolation is linear in each argument, so a second derivative along the same argument
-    /// is 0; outside the breakpoints (clamped) every derivative along that argument is 0; at a
-    /// breakpoint the slope is that of the segment to its right ([`Segment::locate`]).
-    fn partial_value(&self, args: &[f64], wrt: &[usize]) -> f64 {
+    /// [`TableData::eval_partial`] of a 1-D or 2-D table (`wrt` sorted), interior breakpoints
+    /// on `side`.
+    fn partial_value(&self, args: &[f64], wrt: &[usize], side: Side) -> f64 {
         let count = |k: usize| wrt.iter().filter(|w| **w == k).count();
         match (self, args) {
             (TableData::OneD(t), [x]) => match count(0) {
                 0 => t.eval(*x),
-                1 => t.derivative(*x),
+                1 => t.slope_on(*x, side),
                 _ if x.is_nan() => f64::NAN,
                 _ => 0.0,
             },
             (TableData::TwoD(t), [u1, u2]) => match (count(0), count(1)) {
                 (0, 0) => t.eval(*u1, *u2),
-                (1, 0) => t.gradient(*u1, *u2).0,
-                (0, 1) => t.gradient(*u1, *u2).1,
-                (1, 1) => t.mixed_partial(*u1, *u2),
+                (1, 0) => t.gradient_on(*u1, *u2, side).0,
+                (0, 1) => t.gradient_on(*u1, *u2, side).1,
+                (1, 1) => t.mixed_partial_on(*u1, *u2, side),
                 _ if u1.is_nan() || u2.is_nan() => f64::NAN,
                 _ => 0.0,
             },
