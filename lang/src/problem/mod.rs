@@ -310,9 +310,6 @@ fn tape_error(what: &str, e: TapeError) -> Diagnostic {
 /// Refuses what the compiled problem does not handle yet (see the module documentation).
 fn check_supported(model: &FlatModel, structure: &Structure) -> Result<(), Diagnostics> {
     let mut errors = Vec::new();
-    for a in &model.initial_algorithms {
-        errors.push(not_supported("initial algorithm sections are not supported by the simulator yet").at(a.span, "this algorithm"));
-    }
     for (i, v) in model.variables.iter().enumerate() {
         let unprovided = structure.roles[i] == VarRole::Known && !matches!(v.kind, VarKind::Parameter | VarKind::Constant);
         if unprovided && v.causality == Causality::Input {
@@ -807,7 +804,25 @@ impl CompiledProblem {
             .map_err(|e| vec![tape_error("zero-crossing functions", e)])?;
         let condition_tape = compile_outputs(&conditions, &slots, model).map_err(|e| vec![tape_error("`when` conditions", e)])?;
         let action_tape = compile_outputs(&action_exprs, &slots, model).map_err(|e| vec![tape_error("`when` actions", e)])?;
-        let (initial_tape, free_states) = compile_initial_equations(model, structure, &slots, &substitute)?;
+        // Initial algorithms run once, now, on the start values; what they assign to states
+        // becomes initial equations, to discrete variables their initial values.
+        let start = start_values(model, structure, states.iter().chain(&algebraic), &known)?;
+        let mut initial_inputs = vec![0.0; layout.first];
+        for (k, x) in known.values().enumerate() {
+            initial_inputs[known_start + k] = *x;
+        }
+        for (i, x) in start.iter().enumerate() {
+            initial_inputs[Z_START + i] = *x;
+        }
+        initial_inputs.extend_from_slice(&layout.values);
+        initial_inputs[initial_slot as usize] = 1.0;
+        let assignments = run_initial_algorithms(model, structure, &slots, &substitute, &initial_inputs)?;
+        for &(v, value) in &assignments.discrete {
+            for slot in [slots.extra.get(&v), slots.pres.get(&v)].into_iter().flatten() {
+                layout.values[*slot as usize - layout.first] = value;
+            }
+        }
+        let (initial_tape, free_states) = compile_initial_equations(model, structure, &slots, &substitute, &assignments.states)?;
         let mut sweep = Vec::new();
         for (e, q) in &sweep_exprs {
             let Some(&slot) = slots.quantities.get(q) else { continue };
@@ -871,7 +886,6 @@ impl CompiledProblem {
         }
 
         let z_names: Vec<String> = states.iter().chain(&algebraic).map(|q| structure.name(model, *q)).collect();
-        let start = start_values(model, structure, states.iter().chain(&algebraic), &known)?;
         let nominal = nominal_values(model, states.iter().chain(&algebraic), &known)?;
 
         let start_of = |q: Quantity| z_index.get(&q).map_or(0.0, |&i| start[i]);
@@ -1402,6 +1416,7 @@ fn compile_initial_equations(
     structure: &Structure,
     slots: &QuantitySlots<'_>,
     substitute: &dyn Fn(&Expr) -> Expr,
+    from_algorithms: &[(VarId, f64, crate::source::Span)],
 ) -> Result<(Option<Evaluator>, Vec<usize>), Diagnostics> {
     let free_states: Vec<usize> = structure
         .states
@@ -1413,14 +1428,19 @@ fn compile_initial_equations(
         })
         .map(|(i, _)| i)
         .collect();
-    if model.initial_equations.is_empty() {
+    if model.initial_equations.is_empty() && from_algorithms.is_empty() {
         return Ok((None, free_states));
     }
-    let residuals: Vec<Expr> = model.initial_equations.iter().map(|e| substitute(&Expr::binary(BinaryOp::Sub, e.lhs.clone(), e.rhs.clone()))).collect();
+    let mut residuals: Vec<Expr> = model.initial_equations.iter().map(|e| substitute(&Expr::binary(BinaryOp::Sub, e.lhs.clone(), e.rhs.clone()))).collect();
+    let mut spans: Vec<crate::source::Span> = model.initial_equations.iter().map(|e| e.span).collect();
+    for &(v, value, span) in from_algorithms {
+        residuals.push(Expr::binary(BinaryOp::Sub, Expr::Var(v), Expr::Const(value)));
+        spans.push(span);
+    }
     let mut errors = Vec::new();
-    for (r, eq) in residuals.iter().zip(&model.initial_equations) {
+    for (r, span) in residuals.iter().zip(&spans) {
         if let Err(e) = compile_outputs(std::slice::from_ref(r), slots, model) {
-            errors.push(tape_error("initial equation", e).at(eq.span, "this initial equation"));
+            errors.push(tape_error("initial equation", e).at(*span, "this initial equation"));
         }
     }
     let k = residuals.len();
@@ -1430,7 +1450,7 @@ fn compile_initial_equations(
             ErrorCode::InvalidConstruct,
             format!("{k} initial equations, but only {} states have a start value that is not fixed", free_states.len()),
         )
-        .at(model.initial_equations[free_states.len()].span, "one initial equation too many");
+        .at(spans[free_states.len()], "one initial equation too many");
         d = d.note(if names.is_empty() { "every state has `fixed = true`".to_string() } else { format!("states without `fixed = true`: {}", names.join(", ")) });
         errors.push(d.help("remove `fixed = true` from the start value an initial equation should replace"));
     }
@@ -1439,6 +1459,195 @@ fn compile_initial_equations(
     }
     let tape = compile_outputs(&residuals, slots, model).map_err(|e| vec![tape_error("initial equations", e)])?;
     Ok((Some(Evaluator::new(tape)), free_states))
+}
+
+/// What the initial algorithms determine: initial equations `x = value` of states (with the
+/// span of the assignment) and the initial values of discrete variables.
+struct InitialAssignments {
+    states: Vec<(VarId, f64, crate::source::Span)>,
+    discrete: Vec<(VarId, f64)>,
+}
+
+/// Every expression of `statements` with the span of its statement, and every assignment to a
+/// model variable, recursively.
+fn walk_statements(statements: &[crate::flat::Statement], exprs: &mut dyn FnMut(&Expr, crate::source::Span), targets: &mut dyn FnMut(VarId, crate::source::Span)) {
+    use crate::flat::{Statement, Target};
+    for st in statements {
+        match st {
+            Statement::Assign { target, value, span } => {
+                exprs(value, *span);
+                if let Target::Var(v) = target {
+                    targets(*v, *span);
+                }
+            }
+            Statement::If { branches, otherwise, span } => {
+                for (c, body) in branches {
+                    exprs(c, *span);
+                    walk_statements(body, exprs, targets);
+                }
+                walk_statements(otherwise, exprs, targets);
+            }
+            Statement::When { branches, span } => {
+                for (c, body) in branches {
+                    exprs(c, *span);
+                    walk_statements(body, exprs, targets);
+                }
+            }
+            Statement::For { start, step, stop, body, span, .. } => {
+                for e in [start, step, stop] {
+                    exprs(e, *span);
+                }
+                walk_statements(body, exprs, targets);
+            }
+            Statement::While { condition, body, span } => {
+                exprs(condition, *span);
+                walk_statements(body, exprs, targets);
+            }
+            Statement::Reinit { value, span, .. } | Statement::Assert { condition: value, span, .. } => exprs(value, *span),
+            Statement::Break { .. } | Statement::Return { .. } => {}
+        }
+    }
+}
+
+/// Runs each initial algorithm once on `inputs` (the parameter values, the start values as `z`,
+/// `z' = 0`, `time = 0`, `initial()` true) with the algorithm compiler. Modelica's semantics in
+/// causal form: an assigned state (not `fixed`) gets the initial equation `x = value`; an
+/// assigned discrete variable starts at the value (and `pre` of it). Refused at the span: a
+/// state that is also `fixed = true` or alone on one side of an initial equation (two initial
+/// conditions), an assigned parameter (its binding is its value), an assigned algebraic
+/// variable (the equations determine it), and reading a continuous variable that the
+/// initialization solves for (a free state not assigned here, an algebraic variable, a
+/// derivative): the algorithm runs before the initial equations are solved.
+fn run_initial_algorithms(
+    model: &FlatModel,
+    structure: &Structure,
+    slots: &QuantitySlots<'_>,
+    substitute: &dyn Fn(&Expr) -> Expr,
+    inputs: &[f64],
+) -> Result<InitialAssignments, Diagnostics> {
+    let mut result = InitialAssignments { states: Vec::new(), discrete: Vec::new() };
+    let mut errors = Vec::new();
+    let states: BTreeSet<VarId> = structure.states.iter().filter(|q| q.order == 0).map(|q| q.var).collect();
+    let fixed = |v: VarId| structure.aliases.start.get(&v).map_or(model.var(v).fixed == Some(true), |m| m.fixed);
+    let mut assigned_anywhere: BTreeMap<VarId, crate::source::Span> = BTreeMap::new();
+    for source in &model.initial_algorithms {
+        let mut alg = source.clone();
+        hybrid::map_statement_exprs(&mut alg.body, &mut |e| substitute(e));
+        let mut targets: Vec<(VarId, crate::source::Span)> = Vec::new();
+        let mut reads: Vec<(Expr, crate::source::Span)> = Vec::new();
+        walk_statements(
+            &alg.body,
+            &mut |e, span| {
+                e.visit(&mut |x| {
+                    if matches!(x, Expr::Var(_) | Expr::Der(_)) {
+                        reads.push((x.clone(), span));
+                    }
+                })
+            },
+            &mut |v, span| {
+                if !targets.iter().any(|(t, _)| *t == v) {
+                    targets.push((v, span));
+                }
+            },
+        );
+        let assigns = |v: VarId| targets.iter().any(|(t, _)| *t == v);
+        for (x, span) in &reads {
+            let (Expr::Var(u) | Expr::Der(u)) = x else { continue };
+            let Some(var) = model.variables.get(u.index()) else { continue };
+            let continuous = matches!(structure.roles.get(u.index()), Some(VarRole::Continuous));
+            let ok = match x {
+                Expr::Der(_) => !continuous,
+                _ => !continuous || assigns(*u) || (states.contains(u) && fixed(*u)),
+            };
+            if !ok {
+                errors.push(
+                    not_supported(format!("this initial algorithm reads `{}`, which the initialization solves for", model.expr_to_string(x, &[])))
+                        .at(*span, "read here")
+                        .also(var.span, "declared here")
+                        .help("an initial algorithm runs once before the initial equations, on parameters, discrete variables and states with `fixed = true`; use an initial equation for this one"),
+                );
+            }
+        }
+        for &(v, span) in &targets {
+            let var = model.var(v);
+            let role = structure.roles.get(v.index()).copied();
+            if let Some(earlier) = assigned_anywhere.insert(v, span) {
+                errors.push(
+                    Diagnostic::error(ErrorCode::ConflictingStart, format!("`{}` is assigned by two initial algorithms", var.name))
+                        .at(span, "assigned again here")
+                        .also(earlier, "first assigned here"),
+                );
+                continue;
+            }
+            if matches!(var.kind, VarKind::Parameter | VarKind::Constant) {
+                errors.push(
+                    Diagnostic::error(ErrorCode::InvalidConstruct, format!("an initial algorithm cannot assign the {} `{}`", if var.kind == VarKind::Parameter { "parameter" } else { "constant" }, var.name))
+                        .at(span, "assigned here")
+                        .also(var.span, "declared here")
+                        .help("give the value in the parameter's binding"),
+                );
+            } else if states.contains(&v) {
+                if fixed(v) {
+                    errors.push(
+                        Diagnostic::error(ErrorCode::ConflictingStart, format!("`{}` has `fixed = true` and is assigned by an initial algorithm: two initial conditions", var.name))
+                            .at(span, "assigned here")
+                            .also(var.span, "declared with `fixed = true`")
+                            .help("remove `fixed = true` (the start value then is only a guess) or the assignment"),
+                    );
+                }
+                for eq in &model.initial_equations {
+                    if eq.lhs == Expr::Var(v) || eq.rhs == Expr::Var(v) {
+                        errors.push(
+                            Diagnostic::error(ErrorCode::ConflictingStart, format!("`{}` is determined by an initial equation and assigned by an initial algorithm", var.name))
+                                .at(eq.span, "initial equation")
+                                .also(span, "initial algorithm assignment")
+                                .help("keep one of them"),
+                        );
+                    }
+                }
+            } else if role == Some(VarRole::Known) && slots.extra.contains_key(&v) {
+                // A discrete variable: handled below.
+            } else {
+                errors.push(
+                    not_supported(format!("an initial algorithm assigns `{}`, which is not a state or a discrete variable of the simulation", var.name))
+                        .at(span, "assigned here")
+                        .help("initial algorithms set states (without `fixed = true`) and discrete variables; the equations determine the other variables"),
+                );
+            }
+        }
+        if !errors.is_empty() {
+            continue;
+        }
+        let tape = compile_algorithm(&alg, slots, model).map_err(|e| vec![tape_error("initial algorithm", e).at(source.span, "this initial algorithm")])?;
+        let mut ws = tape.tape.workspace();
+        let mut out = vec![0.0; tape.tape.n_outputs()];
+        let status = tape.tape.eval(inputs, &mut out, &mut ws);
+        if !status.is_ok() {
+            let why = match status.failed_assert() {
+                Some(k) => format!("the assertion \"{}\" failed", tape.tape.messages().get(k).map_or("?", String::as_str)),
+                None if status.loop_limit() => "a loop ran into the iteration limit".to_string(),
+                None => "an index was out of range".to_string(),
+            };
+            errors.push(Diagnostic::error(ErrorCode::Evaluation, format!("the initial algorithm failed at t = 0: {why}")).at(source.span, "this initial algorithm"));
+            continue;
+        }
+        for (k, &v) in tape.assigned.iter().enumerate() {
+            let value = out[k];
+            let span = targets.iter().find(|(t, _)| *t == v).map_or(source.span, |(_, s)| *s);
+            if !value.is_finite() {
+                errors.push(Diagnostic::error(ErrorCode::Evaluation, format!("the initial algorithm gives `{}` the value {value}", model.var(v).name)).at(span, "assigned here"));
+            } else if states.contains(&v) {
+                result.states.push((v, value, span));
+            } else {
+                result.discrete.push((v, value));
+            }
+        }
+    }
+    if errors.is_empty() {
+        Ok(result)
+    } else {
+        Err(errors)
+    }
 }
 
 /// Start values of the components `quantities`: the merged start of the alias class, else the

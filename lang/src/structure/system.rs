@@ -47,6 +47,15 @@ pub fn classify_variables(model: &FlatModel) -> Vec<VarRole> {
     for alg in model.algorithms.iter() {
         mark_assigned(&alg.body, &mut mark);
     }
+    // A discrete variable (or an Integer or Boolean) that an initial algorithm sets is known
+    // too: the simulator gives it that initial value. Continuous Reals it sets are states
+    // whose initial equations it gives.
+    let discrete = |v: VarId| model.variables.get(v.index()).is_some_and(|x| x.kind == VarKind::Discrete || x.ty != ScalarType::Real);
+    for alg in &model.initial_algorithms {
+        let mut marked = Vec::new();
+        mark_assigned(&alg.body, &mut |v| marked.push(v));
+        marked.into_iter().filter(|v| discrete(*v)).for_each(&mut mark);
+    }
     model
         .variables
         .iter()
