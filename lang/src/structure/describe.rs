@@ -38,6 +38,16 @@ pub fn describe(s: &Structure, model: &FlatModel) -> String {
             let _ = writeln!(out, "  the structural choice alone would be {}", list(&level.structural));
         }
     }
+    if !s.symbols.derivative_functions.is_empty() {
+        let _ = writeln!(out, "derivative functions (generated for index reduction):");
+        for d in &s.symbols.derivative_functions {
+            let f = &d.function;
+            let inputs: Vec<&str> = f.locals.iter().take(f.n_inputs).map(|l| l.name.as_str()).collect();
+            let output = f.locals.get(f.n_inputs).map_or("?", |l| l.name.as_str());
+            let of = s.symbols.function(model, d.of).map_or("?", |x| x.name.as_str());
+            let _ = writeln!(out, "  {}({}) -> {output}: the derivative of `{of}` along the last {} inputs, {} statements", f.name, inputs.join(", "), f.n_inputs / 2, f.body.len());
+        }
+    }
     if !s.known_derivatives.is_empty() {
         let _ = writeln!(out, "derivatives of known variables needed: {}", list(&s.known_derivatives));
     }

@@ -476,7 +476,14 @@ fn jacobian_at_start(
     let mut partials = Vec::with_capacity(h.len());
     for &e in h {
         let residual = sys.equations[e].residual();
-        let row = z.iter().map(|q| partial_derivative(&residual, *q, symbols).map_err(|err| err.to_string())).collect::<Result<Vec<_>, _>>()?;
+        let named = |err: super::diff::DiffError, symbols: &DerivedSymbols| match err {
+            super::diff::DiffError::UserFunction(f) => {
+                let name = symbols.function(model, f).map_or_else(|| f.to_string(), |x| x.name.clone());
+                format!("partial derivatives are not taken through the call of user function `{name}`")
+            }
+            other => other.to_string(),
+        };
+        let row = z.iter().map(|q| partial_derivative(&residual, *q, symbols)).collect::<Result<Vec<_>, _>>().map_err(|err| named(err, symbols))?;
         partials.push(row);
     }
     let mut env = Env::new(model).with_symbols(&*symbols);
