@@ -27,11 +27,18 @@
 //! # Initial equations
 //! Initial equations are a second residual tape over the same inputs
 //! ([`CompiledProblem::initial_residual`]) with the states they may determine
-//! ([`CompiledProblem::free_states`]); the solver's initialization solves them.
+//! ([`CompiledProblem::free_states`]); the solver's initialization solves them. Initial
+//! algorithms run once here, on the start values, with the algorithm compiler: a state they
+//! assign gets the initial equation `x = value` on that tape, a discrete variable its initial
+//! and `pre` value (`run_initial_algorithms`).
+//!
+//! # Generated functions and tables
+//! The structure's equations may call derivative functions and table partials that index
+//! reduction generated; every tape is compiled from the model extended by them
+//! ([`DerivedSymbols::compilation_model`]), so the tape compiler reads them like the model's own.
 //!
 //! # Limits (today)
-//! Initial algorithms, top-level inputs, and table partial derivatives (tables
-//! in differentiated equations) are refused with [`ErrorCode::NotSupported`]; so are
+//! Top-level inputs are refused with [`ErrorCode::NotSupported`]; so are
 //! continuous-time algorithm sections (see [`hybrid`]). Consistent initialization (of `y` and
 //! `x'` for the given `x`) is the solver's job.
 
