@@ -133,3 +133,36 @@ end M;
     assert_eq!(errors[0].message, "this initial algorithm reads `y`, which the initialization solves for");
     assert_eq!(places(&sources, &errors[0]), [(true, "8:3".to_string()), (false, "3:3".to_string())]);
 }
+
+/// Assigning a variable that alias elimination removed (`y = -x`) sets its representative:
+/// y := 4 means x = -4 (closed form), whichever of the two stays a state.
+#[test]
+fn assigning_an_eliminated_alias_sets_its_representative() {
+    let text = "model M
+  x: Real(start = 1);
+  y: Real;
+equation
+  der(x) = -x;
+  y = -x;
+initial algorithm
+  y := 4;
+end M;
+";
+    let (_, problem) = compile(text);
+    let mut p = problem.unwrap_or_else(|d| panic!("{}", diagnostic_summary(&d[0])));
+    assert_eq!((p.n_states(), p.n_initial_equations()), (1, 1));
+    let want = match p.z_names()[0].as_str() {
+        "x" => -4.0,
+        "y" => 4.0,
+        other => panic!("state {other}"),
+    };
+    let mut z = p.start_values().to_vec();
+    z[0] = want;
+    let zp = vec![0.0; z.len()];
+    let mut res = [f64::NAN];
+    assert!(p.initial_residual(0.0, &z, &zp, &mut res));
+    assert_eq!(res[0], 0.0, "state {} at {want}", p.z_names()[0]);
+    z[0] = want + 1.0;
+    assert!(p.initial_residual(0.0, &z, &zp, &mut res));
+    assert_eq!(res[0].abs(), 1.0);
+}

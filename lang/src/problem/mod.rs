@@ -1475,6 +1475,31 @@ struct InitialAssignments {
     discrete: Vec<(VarId, f64)>,
 }
 
+/// Assignments to eliminated aliases `v = sign * of` rewritten as assignments to `of`.
+fn alias_targets(statements: &mut [crate::flat::Statement], structure: &Structure) {
+    use crate::flat::{Statement, Target};
+    use crate::structure::simplify::AliasValue;
+    for st in statements {
+        match st {
+            Statement::Assign { target: Target::Var(v), value, .. } => {
+                if let Some(AliasValue::Alias { sign, of }) = structure.aliases.eliminated.get(v) {
+                    *v = *of;
+                    if *sign < 0.0 {
+                        *value = Expr::Neg(Box::new(value.clone()));
+                    }
+                }
+            }
+            Statement::If { branches, otherwise, .. } => {
+                branches.iter_mut().for_each(|(_, body)| alias_targets(body, structure));
+                alias_targets(otherwise, structure);
+            }
+            Statement::When { branches, .. } => branches.iter_mut().for_each(|(_, body)| alias_targets(body, structure)),
+            Statement::For { body, .. } | Statement::While { body, .. } => alias_targets(body, structure),
+            _ => {}
+        }
+    }
+}
+
 /// Every expression of `statements` with the span of its statement, and every assignment to a
 /// model variable, recursively.
 fn walk_statements(statements: &[crate::flat::Statement], exprs: &mut dyn FnMut(&Expr, crate::source::Span), targets: &mut dyn FnMut(VarId, crate::source::Span)) {
@@ -1540,6 +1565,9 @@ fn run_initial_algorithms(
     for source in &model.initial_algorithms {
         let mut alg = source.clone();
         hybrid::map_statement_exprs(&mut alg.body, &mut |e| substitute(e));
+        // Reads of an eliminated alias were substituted by its representative: assignments to
+        // it go to the representative too (negated for `v = -of`), so the two stay one.
+        alias_targets(&mut alg.body, structure);
         let mut targets: Vec<(VarId, crate::source::Span)> = Vec::new();
         let mut reads: Vec<(Expr, crate::source::Span)> = Vec::new();
         walk_statements(
