@@ -14,7 +14,8 @@ pub enum VarRole {
     Discrete,
     /// Known to the equation system: parameters, constants, top-level inputs, discrete
     /// variables assigned in `when` clauses, variables assigned in algorithm sections (computed
-    /// by the algorithm, which a later phase schedules).
+    /// by the algorithm, which a later phase schedules), discrete variables assigned in initial
+    /// algorithms (their initial value).
     Known,
     /// Removed by alias elimination (see [`super::simplify::Aliases`]).
     Eliminated,
