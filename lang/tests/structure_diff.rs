@@ -310,7 +310,12 @@ proptest! {
         // Simplifying again changes nothing.
         prop_assert_eq!(simplify(&simplified), simplified.clone());
         let (a, b) = (eval(&e.0, &env).unwrap(), eval(&simplified, &env).unwrap());
-        let same = (a - b).abs() <= 1e-9 * (1.0 + a.abs()) || (!a.is_finite()) || a == b;
+        // The rules are those of algebra, not of IEEE arithmetic (`e * 0 -> 0` drops the sign of
+        // a zero and any infinity in `e`): where a part of the original is not finite (here
+        // (-1)/x * 0 = -0 then divided by), the values may differ.
+        let mut degenerate = false;
+        e.0.visit(&mut |x| degenerate |= eval(x, &env).is_ok_and(|v| !v.is_finite()));
+        let same = (a - b).abs() <= 1e-9 * (1.0 + a.abs()) || degenerate || a == b;
         prop_assert!(same, "{} = {} but {} = {}", s.model.expr_to_string(&e.0, &[]), a, s.model.expr_to_string(&simplified, &[]), b);
     }
 }
