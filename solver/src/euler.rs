@@ -99,14 +99,24 @@ enum Status {
 /// `est = ‖(z_{n+1} − z^P)/2‖`. A step is accepted when `est ≤ 1`; the next
 /// step is `h · clamp(0.9/√est, 0.2, 5)` (not grown after a failure, kept
 /// when the factor is in `[1, 1.5)` so `J` can be reused). Algebraic
-/// components enter predictor and error test only once `y'` is known from
-/// a previous step, i.e. not on the first step after (re-)initialization,
-/// and the error test not at all with
-/// [`Options::suppress_algebraic_error`].
+/// components enter the predictor only once `y'` is known from a previous
+/// step, i.e. not on the first step after (re-)initialization. The error
+/// test weighs the states, and the algebraic components the problem marks
+/// ([`DaeProblem::error_test_mask`](crate::DaeProblem::error_test_mask):
+/// those computed from derivatives) with their estimate multiplied by
+/// `min(h, 1)` (`h` in the problem's time unit), as RADAU5 weighs index-2
+/// components: such a `y` inherits the `O(h)` error of the backward
+/// difference `x'`, and its predictor difference holds the change of that
+/// error between steps of different sizes, which does not shrink with the
+/// step (unscaled, it made the step collapse). Algebraic components that
+/// follow the states (`y = g(t, x)`) are as accurate as the states and stay
+/// out of the test, as do all with [`Options::suppress_algebraic_error`].
 ///
-/// The method is first order: the global error is roughly the number of
-/// steps times the local tolerance, `O(√tol)` in practice, so accurate
-/// results need tight `rtol`/`atol` (or a higher-order backend).
+/// The method is first order: the error test bounds the local error per
+/// step, so the step is `O(√tol)` and the global error of the states
+/// `O(√tol)` too (100 times tighter tolerances, 10 times smaller error;
+/// `solver/tests/solver.rs` measures it on closed forms). Accurate results
+/// need tight `rtol`/`atol` (or a higher-order backend).
 ///
 /// Events. After each step the root functions are evaluated at its end; a
 /// sign change (relative to the side each `g_i` was on) is located on the
@@ -566,9 +576,23 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
                 Err(e) => return Err(e),
             }
         }
-        let tested = |i: usize| i < ns || (self.algebraic_rates && !self.options.suppress_algebraic_error && self.tested[i]);
-        for i in 0..self.z.len() {
-            self.delta[i] = if tested(i) { 0.5 * (self.z_new[i] - self.z_pred[i]) } else { 0.0 };
+        for i in 0..ns {
+            self.delta[i] = 0.5 * (self.z_new[i] - self.z_pred[i]);
+        }
+        // Algebraic unknowns computed from derivatives carry backward Euler's O(h) bias
+        // `−h/2 x''` of `x'`, so their predictor difference holds the change of that bias,
+        // `(h_prev − h)/2 · ∂y/∂x' x''`, which does not shrink with `h`: after a rejection
+        // it stayed above 1 and the step collapsed (Andrews' multipliers, CVT accelerations).
+        // Scaled by `h`, as RADAU5 weighs index-2 components (Hairer and Wanner, Solving
+        // ODEs II, section IV.8), the estimate goes to zero with the step.
+        let algebraic_scale = h.min(1.0);
+        let test_algebraic = self.algebraic_rates && !self.options.suppress_algebraic_error;
+        for i in ns..self.z.len() {
+            self.delta[i] = if test_algebraic && self.tested[i] {
+                algebraic_scale * 0.5 * (self.z_new[i] - self.z_pred[i])
+            } else {
+                0.0
+            };
         }
         Ok(wrms(&self.delta, &self.w))
     }

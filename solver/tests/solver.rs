@@ -5,7 +5,7 @@
 mod common;
 
 use common::{
-    AlgebraicLoop, BlowUp, BouncingBall, Decay, LosesEquation, NanAfter, NoSolution, Oscillator,
+    AlgebraicLoop, BlowUp, BouncingBall, Decay, SteepAlgebraic, LosesEquation, NanAfter, NoSolution, Oscillator,
     SampledCounter, StuckClock, Toggle,
 };
 use faer::Mat;
@@ -88,6 +88,45 @@ fn decay_adaptive_meets_tolerance() {
     // Jacobian reuse: far fewer factorizations than steps.
     assert!(stats.lu_factorizations * 5 < stats.steps, "{stats:?}");
     assert_eq!(stats.jacobian_evals, stats.lu_factorizations);
+}
+
+/// Global errors of `SteepAlgebraic` at `t = 3` (about 1.4 periods) at `rtol = tol`,
+/// `atol = tol`, relative to the amplitudes `x0`, `x0 ω`, `e^{a x0}`; and the steps taken.
+fn steep_algebraic_errors(tol: f64) -> ([f64; 3], usize) {
+    let mut p = SteepAlgebraic { m: 2.0, k: 8.0, x0: 0.5, a: 20.0 };
+    let sol = simulate(&mut p, &adaptive(3.0, tol, tol)).unwrap();
+    let (t, z) = sol.last().unwrap();
+    assert_eq!(t, 3.0);
+    let exact = p.exact(t);
+    let scale = [p.x0, p.x0 * p.omega(), (p.a * p.x0).exp()];
+    let err = [0, 1, 2].map(|i| (z[i] - exact[i]).abs() / scale[i]);
+    (err, sol.stats.steps)
+}
+
+#[test]
+fn steep_algebraic_and_roots_keep_first_order_tolerance_proportionality() {
+    let (coarse, steps_coarse) = steep_algebraic_errors(1e-6);
+    let (fine, steps_fine) = steep_algebraic_errors(1e-8);
+    // First order with the local error per step bounded by tol: h ~ √tol, so 100 times
+    // tighter tolerances take about 10 times the steps and give about a tenth of the error
+    // (measured: 2607 and 25160 steps, error ratios 9.6, 9.6, 9.4 for x, v, y).
+    let step_ratio = steps_fine as f64 / steps_coarse as f64;
+    assert!((7.0..14.0).contains(&step_ratio), "steps {steps_coarse} -> {steps_fine}");
+    for i in 0..3 {
+        let ratio = coarse[i] / fine[i];
+        assert!((6.0..16.0).contains(&ratio), "component {i}: errors {coarse:?} -> {fine:?}");
+    }
+    // The size: the states' errors a small multiple of √tol (measured 6.6 √tol for x and
+    // 1.9 √tol for v at both tolerances); y = e^{a x} follows x, whose error it amplifies
+    // by a x0 = 10 relative (measured 43 √tol, within 10 · 10 √tol).
+    for (err, tol) in [(coarse, 1e-6f64), (fine, 1e-8)] {
+        let bound = 10.0 * tol.sqrt();
+        assert!(err[0] < bound && err[1] < bound, "tol {tol}: {err:?}");
+        assert!(err[2] < 10.0 * bound, "tol {tol}: {err:?}");
+    }
+    // The y test is scaled by h, so y's curvature does not set the step (it took 14693
+    // steps at 1e-6 with y unscaled): the states' error test does.
+    assert!(steps_coarse < 5_000, "{steps_coarse} steps");
 }
 
 #[test]

@@ -389,3 +389,69 @@ impl HybridProblem for StuckClock {
         Some(t)
     }
 }
+
+/// Spring–mass with a steep algebraic unknown and a root that changes nothing,
+/// `z = [x, v, y]`: `x' = v`, `m v' = −k x`, `0 = y − e^{a x}`, from `(x0, 0)`:
+/// `x = x0 cos(ωt)`, `v = −x0 ω sin(ωt)`, `y = e^{a x}`, `ω = √(k/m)`; root
+/// `g = x − x0/5`, whose events continue unchanged. At a root the integrator
+/// restarts from the step's linear interpolant, where `y` is off `e^{a x}` by
+/// about `h² y''/8`; with `y''/y ≈ a² x'²` far above `x''/x`, that offset is
+/// many tolerances, and the next step's predictor difference of `y` holds it
+/// whatever the step: unscaled, it made the error-controlled step collapse.
+/// Analytic Jacobian; every component in the error test (the default mask).
+pub struct SteepAlgebraic {
+    pub m: f64,
+    pub k: f64,
+    pub x0: f64,
+    pub a: f64,
+}
+
+impl SteepAlgebraic {
+    pub fn omega(&self) -> f64 {
+        (self.k / self.m).sqrt()
+    }
+    /// The closed form `[x, v, y]` at `t`.
+    pub fn exact(&self, t: f64) -> [f64; 3] {
+        let w = self.omega();
+        let (s, c) = (w * t).sin_cos();
+        [self.x0 * c, -self.x0 * w * s, (self.a * self.x0 * c).exp()]
+    }
+}
+
+impl DaeProblem for SteepAlgebraic {
+    fn dims(&self) -> Dims {
+        Dims {
+            n_states: 2,
+            n_algebraic: 1,
+            n_roots: 1,
+        }
+    }
+    fn initial_values(&mut self, _t: f64, z: &mut [f64], _zp: &mut [f64]) {
+        z[0] = self.x0;
+    }
+    fn residual(&mut self, _t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        res[0] = zp[0] - z[1];
+        res[1] = self.m * zp[1] + self.k * z[0];
+        res[2] = z[2] - (self.a * z[0]).exp();
+    }
+    fn jacobian(
+        &mut self,
+        _t: f64,
+        z: &[f64],
+        _zp: &[f64],
+        cj: f64,
+        mut jac: MatMut<'_, f64>,
+    ) -> bool {
+        jac[(0, 0)] = cj;
+        jac[(0, 1)] = -1.0;
+        jac[(1, 0)] = self.k;
+        jac[(1, 1)] = self.m * cj;
+        jac[(2, 0)] = -self.a * (self.a * z[0]).exp();
+        jac[(2, 2)] = 1.0;
+        true
+    }
+    fn roots(&mut self, _t: f64, z: &[f64], _zp: &[f64], g: &mut [f64]) {
+        g[0] = z[0] - 0.2 * self.x0;
+    }
+}
+impl HybridProblem for SteepAlgebraic {}
