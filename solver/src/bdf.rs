@@ -1066,6 +1066,7 @@ impl<'s, 'p, P: HybridProblem + ?Sized> BdfStepper<'s, 'p, P> {
             events: o.events,
             homotopy_solves: o.homotopy_solves,
             substepped: 0,
+            damped: 0,
         };
     }
 

@@ -26,6 +26,10 @@ const SLOW_NEWTON_ITERATIONS: usize = 3;
 const MIN_MATRIX_AGE: usize = 10;
 /// Convergence-rate factor `ρ/(1−ρ)` assumed for a fresh matrix.
 const UNKNOWN_RATE: f64 = 20.0;
+/// Iterations of the damped Newton fallback of a fixed step, each with a fresh matrix.
+const DAMPED_ITERATIONS: usize = 30;
+/// Smallest damping factor of its line search before it gives up.
+const MIN_DAMPING: f64 = 1.0 / 1024.0;
 
 /// Why [`BackwardEuler::step`] returned.
 #[derive(Copy, Clone, Debug, PartialEq)]
@@ -146,6 +150,9 @@ pub struct BackwardEuler<'p, P: HybridProblem + ?Sized> {
     /// `z`, `zp` kept while a failed fixed step is retried in substeps.
     z_save: Vec<f64>,
     zp_save: Vec<f64>,
+    /// Trial point of the damped Newton fallback's line search.
+    z_trial: Vec<f64>,
+    zp_trial: Vec<f64>,
     /// Whether `zp` of algebraic components comes from a step.
     algebraic_rates: bool,
     linear: LinearSystem,
@@ -218,6 +225,8 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             z_left: v(),
             z_save: v(),
             zp_save: v(),
+            z_trial: v(),
+            zp_trial: v(),
             algebraic_rates: false,
             linear: LinearSystem::new(n),
             linear_spare: LinearSystem::new(n),
@@ -449,7 +458,10 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             }
             let Some((_, h_max)) = adaptive else {
                 if let Err(e) = result {
-                    self.substeps(t_new).map_err(|_| self.error(e, h_try))?;
+                    if self.substeps(t_new).is_err() {
+                        self.damped_newton(t_new, h_try).map_err(|_| self.error(e, h_try))?;
+                        self.stats.damped += 1;
+                    }
                 }
                 return Ok(t_new);
             };
@@ -537,10 +549,88 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
         result
     }
 
-    /// One backward Euler attempt to `t_new = t + h`. Returns the weighted
-    /// local error estimate and its largest component.
-    fn attempt(&mut self, t_new: f64, h: f64) -> Result<(f64, usize), (FailureKind, usize)> {
+    /// The last resort of a failed fixed step, after [`substeps`](Self::substeps) (which keep
+    /// the results of steps they solve, and resolve a mode switch inside the step better;
+    /// tried first, this fallback took 73 instead of 128 residual evaluations on
+    /// `JumpingInput` of the tests, while no fixed step of the test models needs either): the same
+    /// step by Newton's method with a fresh matrix at every iterate and a backtracking line
+    /// search on `‖F‖₂` (the full correction, halved until the residual decreases by the
+    /// Armijo factor `1 − 10⁻⁴ λ`). A jump of an input without an event or a kink of `max()`
+    /// can put the predictor where the undamped iteration overshoots and diverges. Converged
+    /// when a full correction is within the Newton tolerance. `z_new`, `zp_new` hold the end.
+    fn damped_newton(&mut self, t_new: f64, h: f64) -> Result<(), (FailureKind, usize)> {
         let cj = 1.0 / h;
+        self.predict(h);
+        self.z_new.copy_from_slice(&self.z_pred);
+        self.set_rates(cj);
+        let mut norm = residual_norm(self.problem, t_new, &self.z_new, &self.zp_new, &mut self.res, &mut self.stats)
+            .map_err(|i| (FailureKind::NonFiniteResidual, i))?;
+        for _ in 0..DAMPED_ITERATIONS {
+            self.stats.newton_iterations += 1;
+            self.factor_at_iterate(t_new, cj)?;
+            for (d, r) in self.delta.iter_mut().zip(&self.res) {
+                *d = -r;
+            }
+            self.linear.solve(&mut self.delta);
+            let (step, imax) = wrms(&self.delta, &self.w);
+            if !step.is_finite() {
+                return Err((FailureKind::ConvergenceFailure, imax));
+            }
+            let mut lambda = 1.0;
+            loop {
+                for i in 0..self.z.len() {
+                    self.z_trial[i] = self.z_new[i] + lambda * self.delta[i];
+                    self.zp_trial[i] = cj * (self.z_trial[i] - self.z[i]);
+                }
+                let trial = residual_norm(self.problem, t_new, &self.z_trial, &self.zp_trial, &mut self.res, &mut self.stats);
+                if let Ok(trial) = trial {
+                    if trial <= (1.0 - 1e-4 * lambda) * norm {
+                        norm = trial;
+                        break;
+                    }
+                }
+                lambda *= 0.5;
+                if lambda < MIN_DAMPING {
+                    return Err((FailureKind::ConvergenceFailure, imax));
+                }
+            }
+            std::mem::swap(&mut self.z_new, &mut self.z_trial);
+            std::mem::swap(&mut self.zp_new, &mut self.zp_trial);
+            if lambda == 1.0 && step <= EPS_NEWTON {
+                return Ok(());
+            }
+        }
+        Err((FailureKind::ConvergenceFailure, 0))
+    }
+
+    /// Evaluates and factors `J` at the current iterate `z_new`, `zp_new` (whose residual is
+    /// in `res`); the matrix then serves the following steps as usual.
+    fn factor_at_iterate(&mut self, t_new: f64, cj: f64) -> Result<(), (FailureKind, usize)> {
+        self.cj_matrix = None;
+        self.rate = UNKNOWN_RATE;
+        for i in 0..self.z.len() {
+            let size = self.z_new[i].abs().max((self.zp_new[i] / cj).abs());
+            self.increment[i] = (f64::EPSILON.sqrt() * size).max(1.0 / self.w[i]);
+        }
+        self.linear.setup(
+            self.problem,
+            Matrix::Iteration { cj },
+            t_new,
+            &self.z_new,
+            &self.zp_new,
+            &self.res,
+            &self.increment,
+            &mut self.stats,
+        )?;
+        self.cj_matrix = Some(cj);
+        self.matrix_step = self.stats.steps;
+        self.slow_convergence = false;
+        Ok(())
+    }
+
+    /// The predictor `z^P = z + h z'` (algebraic rates only once known from a step) and the
+    /// error weights at `z`.
+    fn predict(&mut self, h: f64) {
         let ns = self.dims.n_states;
         for i in 0..self.z.len() {
             let rate = if i < ns || self.algebraic_rates {
@@ -551,6 +641,14 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             self.z_pred[i] = self.z[i] + h * rate;
         }
         self.options.weights(&self.z, &self.nominal, &mut self.w);
+    }
+
+    /// One backward Euler attempt to `t_new = t + h`. Returns the weighted
+    /// local error estimate and its largest component.
+    fn attempt(&mut self, t_new: f64, h: f64) -> Result<(f64, usize), (FailureKind, usize)> {
+        let cj = 1.0 / h;
+        let ns = self.dims.n_states;
+        self.predict(h);
         let stale = |cj_matrix: f64| !(0.6..=1.67).contains(&(cj / cj_matrix));
         let mut fresh = false;
         let fixed = matches!(self.options.step, StepControl::Fixed { .. });
@@ -612,24 +710,7 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
             &mut self.stats,
         )
         .map_err(|i| (FailureKind::NonFiniteResidual, i))?;
-        for i in 0..self.z.len() {
-            let size = self.z_new[i].abs().max((self.zp_new[i] / cj).abs());
-            self.increment[i] = (f64::EPSILON.sqrt() * size).max(1.0 / self.w[i]);
-        }
-        self.linear.setup(
-            self.problem,
-            Matrix::Iteration { cj },
-            t_new,
-            &self.z_new,
-            &self.zp_new,
-            &self.res,
-            &self.increment,
-            &mut self.stats,
-        )?;
-        self.cj_matrix = Some(cj);
-        self.matrix_step = self.stats.steps;
-        self.slow_convergence = false;
-        Ok(())
+        self.factor_at_iterate(t_new, cj)
     }
 
     /// `z'_new = cj (z_new − z)`.

@@ -601,6 +601,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             events: 0,
             homotopy_solves: 0,
             substepped: 0,
+            damped: 0,
         }
     }
 
@@ -874,6 +875,7 @@ fn sum(a: &Stats, b: &Stats) -> Stats {
         events: a.events + b.events,
         homotopy_solves: a.homotopy_solves + b.homotopy_solves,
         substepped: a.substepped + b.substepped,
+        damped: a.damped + b.damped,
     }
 }
 

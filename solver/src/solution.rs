@@ -27,6 +27,8 @@ pub struct Stats {
     pub homotopy_solves: usize,
     /// Fixed steps that failed and were taken in substeps.
     pub substepped: usize,
+    /// Fixed steps solved by the damped Newton fallback (after substeps failed too).
+    pub damped: usize,
 }
 
 /// An event handled during the simulation.

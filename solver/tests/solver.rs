@@ -5,7 +5,7 @@
 mod common;
 
 use common::{
-    AlgebraicLoop, BlowUp, BouncingBall, Decay, SteepAlgebraic, LosesEquation, NanAfter, NoSolution, Oscillator,
+    AlgebraicLoop, BlowUp, BouncingBall, Decay, JumpingInput, SteepAlgebraic, LosesEquation, NanAfter, NoSolution, Oscillator,
     SampledCounter, StuckClock, Toggle,
 };
 use faer::Mat;
@@ -624,4 +624,28 @@ fn a_failed_fixed_step_is_retried_in_substeps_on_the_same_grid() {
     let x_end = sol.last().unwrap().1[0];
     let exact = 1.0 / 41f64.sqrt();
     assert!(((x_end - exact) / exact).abs() < 0.1, "x(1) = {x_end}");
+}
+
+#[test]
+fn a_fixed_step_newton_diverges_on_is_solved_by_the_damped_fallback() {
+    // y must jump from 0 to 2 inside the step (0.5, 0.6]: from y = 0 the fresh-matrix
+    // Newton correction is atan(20) (1 + 20²) / 10 ≈ 61 and diverges; the substeps meet the
+    // same jump (see `JumpingInput`). Tolerances set the Newton test (rtol 1e-6, atol 1e-8).
+    let mut p = JumpingInput { k: 10.0, s1: 2.0, t_jump: 0.55 };
+    let h = 0.1;
+    let sol = simulate(&mut p, &fixed(1.0, h)).unwrap();
+    let (t, z) = sol.last().unwrap();
+    assert_eq!(t, 1.0);
+    // Backward Euler on x' = −x, closed form: x_n = (1 + h)^{−n}, n = 10.
+    let x_be = (1.0 + h).powi(-10);
+    assert!((z[0] - x_be).abs() < 1e-9, "x = {}, backward Euler {x_be}", z[0]);
+    // y = s(t) at every point after the jump, to Newton's tolerance (2e-6 weighted 0.33).
+    for k in 0..sol.len() {
+        let (t, y) = (sol.times()[k], sol.z(k)[1]);
+        let expected = if t < 0.55 { 0.0 } else { 2.0 };
+        assert!((y - expected).abs() < 1e-6, "y({t}) = {y}");
+    }
+    // The damped iteration took the step across the jump (and the next, whose predictor
+    // extrapolates the jump's rate 20 to y = 4); substeps could not.
+    assert!(sol.stats.damped >= 1, "{:?}", sol.stats);
 }

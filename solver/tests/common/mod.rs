@@ -455,3 +455,56 @@ impl DaeProblem for SteepAlgebraic {
     }
 }
 impl HybridProblem for SteepAlgebraic {}
+
+/// An algebraic unknown that follows an input with a jump no event marks,
+/// `z = [x, y]`: `x' = −x`, `0 = atan(k (y − s(t)))`, `s = 0` before `t_jump`,
+/// `s = s1` from it, `x(0) = 1`: `y = s(t)`. For `k |s1| ≫ 1` Newton's method from
+/// a predictor on the other side of the jump diverges (`atan` is flat there: the
+/// fresh-matrix correction overshoots by `(1 + k² s1²)/k`), whatever the step:
+/// only a damped iteration solves the step that crosses `t_jump`. Analytic Jacobian.
+pub struct JumpingInput {
+    pub k: f64,
+    pub s1: f64,
+    pub t_jump: f64,
+}
+
+impl JumpingInput {
+    fn s(&self, t: f64) -> f64 {
+        if t < self.t_jump {
+            0.0
+        } else {
+            self.s1
+        }
+    }
+}
+
+impl DaeProblem for JumpingInput {
+    fn dims(&self) -> Dims {
+        Dims {
+            n_states: 1,
+            n_algebraic: 1,
+            n_roots: 0,
+        }
+    }
+    fn initial_values(&mut self, _t: f64, z: &mut [f64], _zp: &mut [f64]) {
+        z[0] = 1.0;
+    }
+    fn residual(&mut self, t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        res[0] = zp[0] + z[0];
+        res[1] = (self.k * (z[1] - self.s(t))).atan();
+    }
+    fn jacobian(
+        &mut self,
+        t: f64,
+        z: &[f64],
+        _zp: &[f64],
+        cj: f64,
+        mut jac: MatMut<'_, f64>,
+    ) -> bool {
+        let u = self.k * (z[1] - self.s(t));
+        jac[(0, 0)] = cj + 1.0;
+        jac[(1, 1)] = self.k / (1.0 + u * u);
+        true
+    }
+}
+impl HybridProblem for JumpingInput {}
