@@ -508,3 +508,23 @@ impl DaeProblem for JumpingInput {
     }
 }
 impl HybridProblem for JumpingInput {}
+
+/// `x' = 1` with root function `g = ln(0.5 − x)`: NaN once x > 0.5.
+pub struct BadRoot;
+impl DaeProblem for BadRoot {
+    fn dims(&self) -> Dims {
+        Dims {
+            n_states: 1,
+            n_algebraic: 0,
+            n_roots: 1,
+        }
+    }
+    fn initial_values(&mut self, _t: f64, _z: &mut [f64], _zp: &mut [f64]) {}
+    fn residual(&mut self, _t: f64, _z: &[f64], zp: &[f64], res: &mut [f64]) {
+        res[0] = zp[0] - 1.0;
+    }
+    fn roots(&mut self, _t: f64, z: &[f64], _zp: &[f64], g: &mut [f64]) {
+        g[0] = (0.5 - z[0]).ln();
+    }
+}
+impl HybridProblem for BadRoot {}
