@@ -132,8 +132,10 @@ pub trait DaeProblem {
     /// variables that follow the states without derivatives (`y = g(x)`),
     /// whose differences of Newton-converged values only add noise to the
     /// test, and keep those computed from derivatives (accelerations), which
-    /// are only as accurate as the steps. Backward Euler uses the mask; IDA
-    /// tests every component (its `IDASetSuppressAlg` is all or nothing).
+    /// are only as accurate as the steps. Backward Euler uses the mask (the
+    /// estimate of a marked algebraic component scaled by `min(h, 1)`, see
+    /// [`BackwardEuler`](crate::BackwardEuler)); IDA tests every component (its
+    /// `IDASetSuppressAlg` is all or nothing).
     fn error_test_mask(&self, mask: &mut [bool]) {
         let _ = mask;
     }
