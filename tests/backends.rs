@@ -252,7 +252,7 @@ fn compare(case: &Case) -> Result<String, String> {
         if bound > 0.0 {
             worst = worst.max(diff / bound);
         }
-        if !(diff <= bound) {
+        if diff.is_nan() || diff > bound {
             bad.push(format!("{var}: euler {} ida {} differ by {diff:.3e} > {bound:.3e} (scale {scale:.3e})", euler.last[i], ida.last[i]));
         }
     }
@@ -263,10 +263,13 @@ fn compare(case: &Case) -> Result<String, String> {
     }
 }
 
+/// Items with their positions in the list.
+type Indexed<'a, T> = Vec<(usize, &'a T)>;
+
 /// Runs `f` over `items` on two threads (the suite's machines have two cores).
 fn on_two_threads<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
-    let (even, odd): (Vec<(usize, &T)>, Vec<(usize, &T)>) = items.iter().enumerate().partition(|(i, _)| i % 2 == 0);
-    let run = |part: Vec<(usize, &T)>| part.into_iter().map(|(i, t)| (i, f(t))).collect::<Vec<_>>();
+    let (even, odd): (Indexed<T>, Indexed<T>) = items.iter().enumerate().partition(|(i, _)| i % 2 == 0);
+    let run = |part: Indexed<T>| part.into_iter().map(|(i, t)| (i, f(t))).collect::<Vec<_>>();
     let (mut a, b) = std::thread::scope(|s| {
         let other = s.spawn(|| run(odd));
         (run(even), other.join().expect("thread"))
