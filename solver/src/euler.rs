@@ -109,10 +109,13 @@ enum Status {
 /// ([`DaeProblem::error_test_mask`](crate::DaeProblem::error_test_mask):
 /// those computed from derivatives) with their estimate multiplied by
 /// `min(h, 1)` (`h` in the problem's time unit), as RADAU5 weighs index-2
-/// components: such a `y` inherits the `O(h)` error of the backward
-/// difference `x'`, and its predictor difference holds the change of that
-/// error between steps of different sizes, which does not shrink with the
-/// step (unscaled, it made the step collapse). Algebraic components that
+/// components: besides the `O(h²)` curvature, the predictor difference of
+/// such a `y` holds offsets that do not shrink with the step, the
+/// inconsistency of the linear interpolant at a located root and the Newton
+/// error left in the previous point (measured: unscaled, they made the step
+/// collapse on Andrews' multipliers, the pendulum's accelerations and the
+/// CVT/HSF component tests; scaled, the offset's share goes to zero with
+/// `h`). Algebraic components that
 /// follow the states (`y = g(t, x)`) are as accurate as the states and stay
 /// out of the test, as do all with [`Options::suppress_algebraic_error`].
 ///
@@ -677,10 +680,10 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
         for i in 0..ns {
             self.delta[i] = 0.5 * (self.z_new[i] - self.z_pred[i]);
         }
-        // Algebraic unknowns computed from derivatives carry backward Euler's O(h) bias
-        // `−h/2 x''` of `x'`, so their predictor difference holds the change of that bias,
-        // `(h_prev − h)/2 · ∂y/∂x' x''`, which does not shrink with `h`: after a rejection
-        // it stayed above 1 and the step collapsed (Andrews' multipliers, CVT accelerations).
+        // The predictor difference of an algebraic unknown also holds offsets independent of
+        // `h` (an interpolated, inconsistent point after a root; the Newton error left in
+        // `y_n`): unscaled, it stayed above 1 after every rejection and the step collapsed
+        // (Andrews' multipliers at h = 2.5e-10, a flywheel's acceleration after a root).
         // Scaled by `h`, as RADAU5 weighs index-2 components (Hairer and Wanner, Solving
         // ODEs II, section IV.8), the estimate goes to zero with the step.
         let algebraic_scale = h.min(1.0);
