@@ -395,9 +395,10 @@ impl HybridProblem for StuckClock {
 /// `x = x0 cos(ωt)`, `v = −x0 ω sin(ωt)`, `y = e^{a x}`, `ω = √(k/m)`; root
 /// `g = x − x0/5`, whose events continue unchanged. At a root the integrator
 /// restarts from the step's linear interpolant, where `y` is off `e^{a x}` by
-/// about `h² y''/8`; with `y''/y ≈ a² x'²` far above `x''/x`, that offset is
-/// many tolerances, and the next step's predictor difference of `y` holds it
-/// whatever the step: unscaled, it made the error-controlled step collapse.
+/// about `h² y''/8`; `y''/y ≈ a² x'²` is far above `x''/x`. With `y` tested
+/// unscaled, its curvature set the step (14693 steps at tolerance 1e-6, 2607
+/// with the estimate scaled by `h`, the states' error about the same); it did
+/// not make the step collapse, as the models' algebraic unknowns did.
 /// Analytic Jacobian; every component in the error test (the default mask).
 pub struct SteepAlgebraic {
     pub m: f64,
