@@ -397,7 +397,7 @@ impl HybridProblem for StuckClock {
 /// restarts from the step's linear interpolant, where `y` is off `e^{a x}` by
 /// about `h² y''/8`; `y''/y ≈ a² x'²` is far above `x''/x`. With `y` tested
 /// unscaled, its curvature set the step (14693 steps at tolerance 1e-6, 2607
-/// with the estimate scaled by `h`, the states' error about the same); it did
+/// with the estimate scaled by `h`, where x is 6.6e-3 off instead of 2.8e-3); it did
 /// not make the step collapse, as the models' algebraic unknowns did.
 /// Analytic Jacobian; every component in the error test (the default mask).
 pub struct SteepAlgebraic {
