@@ -279,6 +279,7 @@ impl<'a> Compiler<'a> {
             tables: self.tables.into(),
             messages: self.messages,
             dependencies,
+            native: Default::default(),
         };
         tape.validate()?;
         Ok(tape)

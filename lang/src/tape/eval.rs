@@ -17,6 +17,19 @@ impl Tape {
         if inputs.len() < self.n_inputs || outputs.len() < self.n_outputs || !self.prepare(ws) {
             return bad_length();
         }
+        #[cfg(feature = "jit")]
+        if let Some(code) = self.native.code(self) {
+            return code.eval(inputs, outputs, &self.tables);
+        }
+        self.run::<0>(inputs, &[], outputs, &mut [], &mut ws.values, &mut [])
+    }
+
+    /// [`Tape::eval`] by the interpreter even where the tape has native code: the reference the
+    /// native code is tested and measured against.
+    pub fn eval_interpreted(&self, inputs: &[f64], outputs: &mut [f64], ws: &mut Workspace) -> EvalStatus {
+        if inputs.len() < self.n_inputs || outputs.len() < self.n_outputs || !self.prepare(ws) {
+            return bad_length();
+        }
         self.run::<0>(inputs, &[], outputs, &mut [], &mut ws.values, &mut [])
     }
 

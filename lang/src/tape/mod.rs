@@ -46,6 +46,8 @@
 
 mod compile;
 mod eval;
+#[cfg(feature = "jit")]
+mod native;
 mod op;
 mod slots;
 
@@ -165,6 +167,12 @@ pub struct Tape {
     messages: Vec<String>,
     /// Sorted input slots each output slot depends on.
     dependencies: Vec<Vec<Slot>>,
+    /// The native code of the values pass, made on demand (`tape/native.rs`); clones share it,
+    /// so a tape's instructions are never changed after it is built.
+    #[cfg(feature = "jit")]
+    native: native::Native,
+    #[cfg(not(feature = "jit"))]
+    native: (),
 }
 
 /// Registers for evaluating one [`Tape`]; make it with [`Tape::workspace`] and reuse it.
@@ -268,6 +276,17 @@ impl Tape {
             return internal("input or output slot outside the slices");
         }
         Ok(())
+    }
+
+    /// Compiles the tape to native code now rather than on its first evaluations (see
+    /// `tape/native.rs`); true when [`Tape::eval`] runs native code from now on, false when it
+    /// interprets (the `jit` feature off, `HYB_JIT=0`, or an instruction the translator does not
+    /// handle).
+    pub fn compile_native(&self) -> bool {
+        #[cfg(feature = "jit")]
+        return self.native.compiled(self).is_some();
+        #[cfg(not(feature = "jit"))]
+        false
     }
 
     /// One instruction per line, with the constants first.
