@@ -224,22 +224,39 @@ fn bench(c: &mut Criterion) {
     let x = operating_point();
     let mut ws = tape.workspace();
     let (mut on_tape, mut native) = (vec![0.0; N_RESIDUALS], vec![0.0; N_RESIDUALS]);
-    assert!(tape.eval(&x, &mut on_tape, &mut ws).is_ok());
+    assert!(tape.eval_interpreted(&x, &mut on_tape, &mut ws).is_ok());
     native_residuals(&x, &mut native);
     for (k, (a, b)) in on_tape.iter().zip(&native).enumerate() {
         assert!((a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1.0), "residual {k}: tape {a}, native {b}");
     }
 
-    let (native_min, tape_min) = (
+    // The tape's own native code (`tape/native.rs`), made now rather than on the first calls.
+    let started = std::time::Instant::now();
+    let jit = tape.compile_native();
+    let jit_time = started.elapsed();
+    println!("native code of the tape: {jit} (HYB_JIT=0 turns it off), compiled in {jit_time:?}");
+    let mut jitted = vec![0.0; N_RESIDUALS];
+    assert!(tape.eval(&x, &mut jitted, &mut ws).is_ok());
+    assert!(jitted.iter().zip(&on_tape).all(|(a, b)| a.to_bits() == b.to_bits()), "native code differs from the interpreter");
+
+    let (native_min, tape_min, jit_min) = (
         min_time(|| native_residuals(black_box(&x), black_box(&mut native))),
         min_time(|| {
-            let _ = tape.eval(black_box(&x), black_box(&mut on_tape), &mut ws);
+            let _ = tape.eval_interpreted(black_box(&x), black_box(&mut on_tape), &mut ws);
+        }),
+        min_time(|| {
+            let _ = tape.eval(black_box(&x), black_box(&mut jitted), &mut ws);
         }),
     );
-    println!("min over {ROUNDS} rounds of {BATCH} calls: native {native_min:.1} ns, tape {tape_min:.1} ns ({:.2}x)", tape_min / native_min);
+    println!(
+        "min over {ROUNDS} rounds of {BATCH} calls: hand-written {native_min:.1} ns, interpreted tape {tape_min:.1} ns ({:.2}x), tape native code {jit_min:.1} ns ({:.2}x)",
+        tape_min / native_min,
+        jit_min / native_min
+    );
 
     c.bench_function("residuals/native", |bench| bench.iter(|| native_residuals(black_box(&x), black_box(&mut native))));
-    c.bench_function("residuals/tape", |bench| bench.iter(|| tape.eval(black_box(&x), black_box(&mut on_tape), &mut ws)));
+    c.bench_function("residuals/tape", |bench| bench.iter(|| tape.eval_interpreted(black_box(&x), black_box(&mut on_tape), &mut ws)));
+    c.bench_function("residuals/tape_jit", |bench| bench.iter(|| tape.eval(black_box(&x), black_box(&mut jitted), &mut ws)));
     let seeds: Vec<f64> = (0..N_INPUTS).map(|i| if i == T { 1.0 } else { 0.0 }).collect();
     let mut tangents = vec![0.0; N_RESIDUALS];
     c.bench_function("residuals/tape_with_tangent", |bench| {
