@@ -31,11 +31,21 @@
 //! instructions and indexes registers and slots without bounds checks: [`Tape::validate`]
 //! checks every index and jump target once when the tape is built, the tape ends with
 //! [`Op::End`], and the entry points check the slices' and the workspace's sizes on every call.
-//! On the benchmark model (`lang/benches/tape.rs`) a residual evaluation costs about 3 times
-//! the hand-written Rust (2.3x to 3.2x measured, 4.6x before these passes); what remains is
-//! one dispatch and a round trip through memory per instruction, which only native code
-//! generation would remove. Evaluation is behind the three entry points `eval`,
-//! `eval_with_tangent` and `eval_with_tangents`, which a code generator can take over.
+//! On the benchmark model (`lang/benches/tape.rs`) an interpreted residual evaluation costs
+//! about 3.5 times the hand-written Rust (4.6x before these passes); what remains is one
+//! dispatch and a round trip through memory per instruction.
+//!
+//! # Native code
+//! With the cargo feature `jit` (on by default) [`Tape::eval`] runs native code made by
+//! Cranelift (`tape/native.rs`): one machine function per tape, compiled on the tape's 4th
+//! evaluation (so that tapes run a few times do not pay for it; [`Tape::compile_native`]
+//! compiles at once), shared by the tape's clones and callable from several threads. It gives
+//! the interpreter's results bit for bit (same IEEE operations in the same order; library
+//! functions, tables and `Select` through calls of the interpreter's own functions) and the
+//! same [`EvalStatus`]; a tape it cannot translate stays interpreted. On the benchmark model it
+//! runs at 1.05x the hand-written Rust. The environment variable `HYB_JIT=0` keeps every tape
+//! interpreted (for comparison and debugging); [`Tape::eval_interpreted`] always interprets.
+//! The tangent passes are interpreted.
 //!
 //! # Derivatives
 //! [`Tape::eval_with_tangent`] runs forward-mode AD over the same instructions (one directional
