@@ -1,7 +1,7 @@
 //! Native code of tapes (`tape/native.rs`) against the interpreter, bit for bit: every
 //! operation and built-in (NaN, infinities and signed zeros included), branches both ways,
 //! loops, the loop limit, failed assertions, `Select` out of range, tables, random expressions,
-//! and the PHV model's equations. The interpreter is the reference: it is tested against Rust's
+//! and the PHV model's equations; values and the `LANES` tangent pass. The interpreter is the reference: it is tested against Rust's
 //! `f64` and Modelica's definitions in `tests/tape.rs`.
 #![cfg(feature = "jit")]
 
@@ -11,7 +11,7 @@ mod support;
 use hyb_lang::flat::{BinaryOp, Builtin, Expr, FlatModel, VarId};
 use hyb_lang::flatten::{flatten_file, FrontendOptions};
 use hyb_lang::source::SourceMap;
-use hyb_lang::tape::{compile_algorithm, compile_outputs, compile_residuals, EvalStatus, Op, SlotLayout, Tape, LOOP_LIMIT};
+use hyb_lang::tape::{compile_algorithm, compile_outputs, compile_residuals, EvalStatus, Op, SlotLayout, Tape, LANES, LOOP_LIMIT};
 use proptest::prelude::*;
 use std::path::Path;
 use support::*;
@@ -43,7 +43,41 @@ fn check(tape: &Tape, inputs: &[f64]) -> (Vec<f64>, EvalStatus) {
         assert_eq!(a.to_bits(), b.to_bits(), "output {k} at {inputs:?}: interpreted {a:?}, native {b:?}\n{tape}");
     }
     assert_eq!(s1, s2, "statuses at {inputs:?}");
+    check_tangents(tape, inputs);
     (native, s2)
+}
+
+/// The same for the `LANES` tangent pass, with seeds mixing zero lanes (which skip derivative
+/// calls), unit directions, all-zero inputs and a few odd values.
+fn check_tangents(tape: &Tape, inputs: &[f64]) {
+    assert!(tape.compile_native_tangents(), "no native tangent code for\n{tape}");
+    let seeds: Vec<[f64; LANES]> = (0..tape.n_inputs())
+        .map(|i| {
+            std::array::from_fn(|l| match (i + 2 * l) % 5 {
+                0 | 3 => 0.0,
+                1 => 1.0,
+                2 => -0.75 * (l as f64 + 1.0),
+                _ => if l == 7 { f64::INFINITY } else { 1e-3 },
+            })
+        })
+        .collect();
+    let mut ws = tape.workspace();
+    let n = tape.n_outputs();
+    let (mut v1, mut v2) = (vec![f64::NAN; n], vec![-1.5; n]);
+    let (mut t1, mut t2) = (vec![[f64::NAN; LANES]; n], vec![[-1.5; LANES]; n]);
+    let s1 = tape.eval_with_tangents_interpreted(inputs, &seeds, &mut v1, &mut t1, &mut ws);
+    let s2 = tape.eval_with_tangents(inputs, &seeds, &mut v2, &mut t2, &mut ws);
+    assert_eq!(s1, s2, "tangent statuses at {inputs:?}");
+    for k in 0..n {
+        assert_eq!(v1[k].to_bits(), v2[k].to_bits(), "output {k} of the tangent pass at {inputs:?}: {} vs {}", v1[k], v2[k]);
+        for l in 0..LANES {
+            let (a, b) = (t1[k][l], t2[k][l]);
+            // NaN against NaN whatever their sign and payload: Rust leaves those unspecified for
+            // arithmetic results, and the two sides may order a commutative operation's operands
+            // differently (x86 then returns the other operand's NaN).
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "tangent {k} lane {l} at {inputs:?}: interpreted {a:?}, native {b:?}\n{tape}");
+        }
+    }
 }
 
 /// Signs, zeros, integers, halves, and the IEEE specials.

@@ -9,6 +9,7 @@
 //! single tangent, so all modes give the same numbers bit for bit.
 
 use super::op::{powi, Fn1, Fn2, Fusion, Op, Reg, Slot};
+use crate::tables::TableData;
 use super::{EvalStatus, Tape, Workspace, BAD_LENGTH, LANES, LOOP_LIMIT, LOOP_LIMIT_HIT, SELECT_OUT_OF_RANGE, ZERO_STEP};
 
 impl Tape {
@@ -55,6 +56,23 @@ impl Tape {
     /// of `LANES` separate calls (the values, the dispatch and the derivative factors are
     /// shared). Allocates nothing.
     pub fn eval_with_tangents(&self, inputs: &[f64], seeds: &[[f64; LANES]], outputs: &mut [f64], tangents: &mut [[f64; LANES]], ws: &mut Workspace) -> EvalStatus {
+        if inputs.len() < self.n_inputs
+            || seeds.len() < self.n_inputs
+            || outputs.len() < self.n_outputs
+            || tangents.len() < self.n_outputs
+            || !self.prepare(ws)
+        {
+            return bad_length();
+        }
+        #[cfg(feature = "jit")]
+        if let Some(code) = self.native.lane_code(self) {
+            return code.eval_with_tangents(inputs, seeds, outputs, tangents, &self.tables);
+        }
+        self.run::<LANES>(inputs, seeds, outputs, tangents, &mut ws.values, &mut ws.lanes)
+    }
+
+    /// [`Tape::eval_with_tangents`] by the interpreter even where the tape has native code.
+    pub fn eval_with_tangents_interpreted(&self, inputs: &[f64], seeds: &[[f64; LANES]], outputs: &mut [f64], tangents: &mut [[f64; LANES]], ws: &mut Workspace) -> EvalStatus {
         if inputs.len() < self.n_inputs
             || seeds.len() < self.n_inputs
             || outputs.len() < self.n_outputs
@@ -229,11 +247,7 @@ impl Tape {
                     let x = &v[args..args + n];
                     let y = data.eval(x);
                     if K > 0 {
-                        // Tables have one or two inputs (checked by the compiler).
-                        let mut gradient = [0.0; 2];
-                        data.gradient(x, &mut gradient);
-                        let ta = &t[args..args + n];
-                        let dy = lanes(|l| ta.iter().zip(gradient).map(|(ta, d)| chain(ta[l], d)).sum());
+                        let dy = table_tangents(data, x, &t[args..args + n]);
                         set(t, dst, dy);
                     }
                     set(v, dst, y);
@@ -283,6 +297,16 @@ impl Tape {
         }
         status
     }
+}
+
+/// The tangents of a table call at `x` whose arguments have tangents `ta` (the native code
+/// calls it too, so both give the same sums).
+#[inline(always)]
+pub(super) fn table_tangents<const K: usize>(data: &TableData, x: &[f64], ta: &[[f64; K]]) -> [f64; K] {
+    // Tables have one or two inputs (checked by the compiler).
+    let mut gradient = [0.0; 2];
+    data.gradient(x, &mut gradient);
+    lanes(|l| ta.iter().zip(gradient).map(|(ta, d)| chain(ta[l], d)).sum())
 }
 
 /// `[f(0), ..., f(K - 1)]`: one value per tangent lane.

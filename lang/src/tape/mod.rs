@@ -299,6 +299,14 @@ impl Tape {
         false
     }
 
+    /// [`Tape::compile_native`] for the tangent pass of [`Tape::eval_with_tangents`].
+    pub fn compile_native_tangents(&self) -> bool {
+        #[cfg(feature = "jit")]
+        return self.native.lanes_compiled(self).is_some();
+        #[cfg(not(feature = "jit"))]
+        false
+    }
+
     /// One instruction per line, with the constants first.
     pub fn describe(&self) -> String {
         self.to_string()

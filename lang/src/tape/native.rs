@@ -39,10 +39,10 @@
 //! the `Send` / `Sync` of [`NativeCode`].
 
 use super::op::{powi, Fn1, Fn2, Op};
-use super::{EvalStatus, Tape, ASSERT_FAILED, LOOP_LIMIT, LOOP_LIMIT_HIT, SELECT_OUT_OF_RANGE, ZERO_STEP};
+use super::{EvalStatus, Tape, ASSERT_FAILED, LANES, LOOP_LIMIT, LOOP_LIMIT_HIT, SELECT_OUT_OF_RANGE, ZERO_STEP};
 use crate::tables::TableData;
 use cranelift_codegen::ir::condcodes::{FloatCC, IntCC};
-use cranelift_codegen::ir::{types, AbiParam, Block, InstBuilder, MemFlagsData, SigRef, Signature, StackSlotData, StackSlotKind, Type, Value};
+use cranelift_codegen::ir::{types, AbiParam, Block, BlockArg, InstBuilder, MemFlagsData, SigRef, Signature, StackSlotData, StackSlotKind, Type, Value};
 use cranelift_codegen::isa::OwnedTargetIsa;
 use cranelift_codegen::settings::{self, Configurable};
 use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext, Variable};
@@ -64,8 +64,9 @@ struct NativeStatus {
     assert: u32,
 }
 
-/// `fn(inputs, outputs, tables, status)`.
-type Entry = unsafe extern "C" fn(*const f64, *mut f64, *const TableData, *mut NativeStatus);
+/// `fn(inputs, seeds, outputs, tangents, tables, status)`; the seeds and tangents (`LANES`
+/// per slot) are null for the values pass.
+type Entry = unsafe extern "C" fn(*const f64, *const [f64; LANES], *mut f64, *mut [f64; LANES], *const TableData, *mut NativeStatus);
 
 /// A tape's machine code and the module that owns its memory.
 pub(super) struct NativeCode {
@@ -93,7 +94,22 @@ impl NativeCode {
     pub(super) fn eval(&self, inputs: &[f64], outputs: &mut [f64], tables: &[TableData]) -> EvalStatus {
         let mut status = NativeStatus::default();
         // SAFETY: see the module docs (slots validated, lengths checked by the caller).
-        unsafe { (self.entry)(inputs.as_ptr(), outputs.as_mut_ptr(), tables.as_ptr(), &mut status) };
+        unsafe { (self.entry)(inputs.as_ptr(), std::ptr::null(), outputs.as_mut_ptr(), std::ptr::null_mut(), tables.as_ptr(), &mut status) };
+        status.into()
+    }
+
+    /// Runs the code of the tangent pass; the caller has checked the lengths as for
+    /// [`NativeCode::eval`], and `seeds` / `tangents` like `inputs` / `outputs`.
+    pub(super) fn eval_with_tangents(&self, inputs: &[f64], seeds: &[[f64; LANES]], outputs: &mut [f64], tangents: &mut [[f64; LANES]], tables: &[TableData]) -> EvalStatus {
+        let mut status = NativeStatus::default();
+        // SAFETY: see the module docs (slots validated, lengths checked by the caller).
+        unsafe { (self.entry)(inputs.as_ptr(), seeds.as_ptr(), outputs.as_mut_ptr(), tangents.as_mut_ptr(), tables.as_ptr(), &mut status) };
+        status.into()
+    }
+}
+
+impl From<NativeStatus> for EvalStatus {
+    fn from(status: NativeStatus) -> EvalStatus {
         EvalStatus {
             flags: status.flags as u8,
             assert: (status.flags as u8 & ASSERT_FAILED != 0).then_some(status.assert),
@@ -109,6 +125,9 @@ pub(super) struct Native(Arc<NativeSlot>);
 struct NativeSlot {
     calls: AtomicU32,
     code: OnceLock<Option<NativeCode>>,
+    /// The same for the `LANES` tangent pass ([`Tape::eval_with_tangents`]).
+    lane_calls: AtomicU32,
+    lane_code: OnceLock<Option<NativeCode>>,
 }
 
 impl fmt::Debug for Native {
@@ -138,7 +157,24 @@ impl Native {
 
     /// The code of `tape`, compiled now if it was not yet.
     pub(super) fn compiled(&self, tape: &Tape) -> Option<&NativeCode> {
-        self.0.code.get_or_init(|| if enabled() { compile(tape) } else { None }).as_ref()
+        self.0.code.get_or_init(|| if enabled() { compile(tape, 0) } else { None }).as_ref()
+    }
+
+    /// [`Native::code`] for the tangent pass of [`Tape::eval_with_tangents`].
+    #[inline]
+    pub(super) fn lane_code(&self, tape: &Tape) -> Option<&NativeCode> {
+        if let Some(code) = self.0.lane_code.get() {
+            return code.as_ref();
+        }
+        if self.0.lane_calls.fetch_add(1, Ordering::Relaxed) + 1 < COMPILE_AFTER {
+            return None;
+        }
+        self.lanes_compiled(tape)
+    }
+
+    /// [`Native::compiled`] for the tangent pass.
+    pub(super) fn lanes_compiled(&self, tape: &Tape) -> Option<&NativeCode> {
+        self.0.lane_code.get_or_init(|| if enabled() { compile(tape, LANES) } else { None }).as_ref()
     }
 }
 
@@ -162,11 +198,12 @@ fn isa() -> Option<OwnedTargetIsa> {
 
 /// Native code for `tape`, or `None` where it stays interpreted. Cranelift panics only on
 /// misuse of its builder, i.e. a bug here; that too leaves the tape interpreted.
-fn compile(tape: &Tape) -> Option<NativeCode> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compile_unchecked(tape))).ok().flatten()
+fn compile(tape: &Tape, lanes: usize) -> Option<NativeCode> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| compile_unchecked(tape, lanes))).ok().flatten()
 }
 
-fn compile_unchecked(tape: &Tape) -> Option<NativeCode> {
+/// The values pass (`lanes` 0) or the values with `LANES` tangents.
+fn compile_unchecked(tape: &Tape, lanes: usize) -> Option<NativeCode> {
     if !supported(tape) {
         return None;
     }
@@ -174,11 +211,11 @@ fn compile_unchecked(tape: &Tape) -> Option<NativeCode> {
     let mut module = JITModule::new(JITBuilder::with_isa(isa, default_libcall_names()));
     let ptr = module.target_config().pointer_type();
     let mut ctx = module.make_context();
-    ctx.func.signature.params.extend([AbiParam::new(ptr); 4]);
+    ctx.func.signature.params.extend([AbiParam::new(ptr); 6]);
     let mut fctx = FunctionBuilderContext::new();
     {
         let mut b = FunctionBuilder::new(&mut ctx.func, &mut fctx);
-        Translator::new(tape, &mut b, ptr, module.isa().default_call_conv()).run();
+        Translator::new(tape, &mut b, ptr, module.isa().default_call_conv(), lanes).run();
         b.seal_all_blocks();
         b.finalize(module.target_config());
     }
@@ -187,7 +224,7 @@ fn compile_unchecked(tape: &Tape) -> Option<NativeCode> {
     module.clear_context(&mut ctx);
     module.finalize_definitions().ok()?;
     let code = module.get_finalized_function(id);
-    // SAFETY: the function was built with the signature of `Entry` (four pointers, no result)
+    // SAFETY: the function was built with the signature of `Entry` (six pointers, no result)
     // in the platform's C calling convention.
     let entry = unsafe { std::mem::transmute::<*const u8, Entry>(code) };
     Some(NativeCode { module: Some(module), entry })
@@ -195,7 +232,7 @@ fn compile_unchecked(tape: &Tape) -> Option<NativeCode> {
 
 /// Whether the translator handles every instruction of `tape`.
 fn supported(tape: &Tape) -> bool {
-    let offset_ok = |slot: u32| (slot as u64) * 8 < i32::MAX as u64;
+    let offset_ok = |slot: u32| (slot as u64) * 8 * (LANES as u64 + 1) < i32::MAX as u64;
     tape.inputs.iter().all(|&(_, s)| offset_ok(s))
         && tape.outputs.iter().all(|&(s, _)| offset_ok(s))
         && tape.ops.iter().all(|op| match *op {
@@ -213,6 +250,12 @@ struct Sigs {
     select: SigRef,
     table: SigRef,
     assert: SigRef,
+    /// `f(x, y) -> f'` of a one-argument function.
+    d1: SigRef,
+    /// `(a, b, y) -> d` of a two-argument function.
+    f3: SigRef,
+    /// `(table, args, n, tangents, out)` of a table's tangents.
+    table_lanes: SigRef,
 }
 
 struct Translator<'a, 'b> {
@@ -227,6 +270,9 @@ struct Translator<'a, 'b> {
     outputs: Value,
     tables: Value,
     status: Value,
+    /// Tangent lanes per register: 0 for the values pass, else `LANES`.
+    lanes: usize,
+    tangents: Value,
 }
 
 fn var(r: u32) -> Variable {
@@ -234,7 +280,7 @@ fn var(r: u32) -> Variable {
 }
 
 impl<'a, 'b> Translator<'a, 'b> {
-    fn new(tape: &'a Tape, b: &'a mut FunctionBuilder<'b>, ptr: Type, call_conv: cranelift_codegen::isa::CallConv) -> Self {
+    fn new(tape: &'a Tape, b: &'a mut FunctionBuilder<'b>, ptr: Type, call_conv: cranelift_codegen::isa::CallConv, lanes: usize) -> Self {
         let sig = |params: &[Type], returns: &[Type]| {
             let mut s = Signature::new(call_conv);
             s.params.extend(params.iter().map(|&t| AbiParam::new(t)));
@@ -249,6 +295,9 @@ impl<'a, 'b> Translator<'a, 'b> {
             select: b.import_signature(sig(&[f64t, types::I32, ptr], &[types::I32])),
             table: b.import_signature(sig(&[ptr, ptr, ptr], &[f64t])),
             assert: b.import_signature(sig(&[ptr, types::I32], &[])),
+            d1: b.import_signature(sig(&[f64t, f64t], &[f64t])),
+            f3: b.import_signature(sig(&[f64t, f64t, f64t], &[f64t])),
+            table_lanes: b.import_signature(sig(&[ptr, ptr, ptr, ptr, ptr], &[])),
         };
         let n = tape.ops.len();
         let mut leader = vec![false; n + 1];
@@ -267,14 +316,15 @@ impl<'a, 'b> Translator<'a, 'b> {
         b.switch_to_block(entry);
         let params = b.block_params(entry).to_vec();
         let exit = b.create_block();
-        let mut t = Translator { tape, b, ptr, sigs, blocks, exit, outputs: params[1], tables: params[2], status: params[3] };
-        t.prologue(params[0]);
+        let mut t = Translator { tape, b, ptr, sigs, blocks, exit, outputs: params[2], tables: params[4], status: params[5], lanes, tangents: params[3] };
+        t.prologue(params[0], params[1]);
         t
     }
 
     /// Every register gets a value before the first instruction: constants, inputs, and 0.0
     /// for the rest (which the compiler writes before reading them).
-    fn prologue(&mut self, inputs: Value) {
+    /// With tangents, the constants' are zero and the inputs' are their seeds.
+    fn prologue(&mut self, inputs: Value, seeds: Value) {
         let zero = self.b.ins().f64const(0.0);
         let mut initial = vec![zero; self.tape.n_regs];
         for &(r, c) in &self.tape.constants {
@@ -287,6 +337,74 @@ impl<'a, 'b> Translator<'a, 'b> {
             let v = self.b.declare_var(types::F64);
             debug_assert_eq!(v, var(r as u32));
             self.b.def_var(v, value);
+        }
+        if self.lanes > 0 {
+            let mut initial = vec![vec![zero; self.lanes]; self.tape.n_regs];
+            let stride = (self.lanes * 8) as i32;
+            for &(r, slot) in &self.tape.inputs {
+                initial[r as usize] = (0..self.lanes).map(|l| self.b.ins().load(types::F64, MemFlagsData::trusted(), seeds, slot as i32 * stride + l as i32 * 8)).collect();
+            }
+            for (r, lanes) in initial.into_iter().enumerate() {
+                for (l, value) in lanes.into_iter().enumerate() {
+                    let v = self.b.declare_var(types::F64);
+                    debug_assert_eq!(v, self.tvar(r as u32, l));
+                    self.b.def_var(v, value);
+                }
+            }
+        }
+    }
+
+    /// The variable of lane `l` of register `r`'s tangent.
+    fn tvar(&self, r: u32, l: usize) -> Variable {
+        Variable::from_u32(self.tape.n_regs as u32 + r * self.lanes as u32 + l as u32)
+    }
+
+    fn tget(&mut self, r: u32) -> Vec<Value> {
+        (0..self.lanes).map(|l| self.b.use_var(self.tvar(r, l))).collect()
+    }
+
+    fn tset(&mut self, r: u32, lanes: Vec<Value>) {
+        for (l, value) in lanes.into_iter().enumerate() {
+            self.b.def_var(self.tvar(r, l), value);
+        }
+    }
+
+    /// `chain(t, d)` of `eval.rs`: `t * d`, but 0 where `t` is 0.
+    fn chain(&mut self, t: Value, d: Value) -> Value {
+        let product = self.b.ins().fmul(t, d);
+        let zero_t = self.is_zero(t);
+        let zero = self.f64(0.0);
+        self.b.ins().select(zero_t, zero, product)
+    }
+
+    /// `chain(ta, da) + chain(tb, db)` lane by lane.
+    fn chain2(&mut self, ta: &[Value], da: Value, tb: &[Value], db: Value) -> Vec<Value> {
+        (0..self.lanes)
+            .map(|l| {
+                let (x, y) = (self.chain(ta[l], da), self.chain(tb[l], db));
+                self.b.ins().fadd(x, y)
+            })
+            .collect()
+    }
+
+    /// `(d f / d a, d f / d b)` as [`Fn2::derivative`] gives them for the arithmetic (inline).
+    fn arithmetic_derivative(&mut self, f: Fn2, a: Value, b: Value, y: Value) -> (Value, Value) {
+        match f {
+            Fn2::Add => (self.f64(1.0), self.f64(1.0)),
+            Fn2::Sub => (self.f64(1.0), self.f64(-1.0)),
+            Fn2::Mul => (b, a),
+            Fn2::Div => {
+                let one = self.f64(1.0);
+                let da = self.b.ins().fdiv(one, b);
+                let minus_y = self.b.ins().fneg(y);
+                (da, self.b.ins().fdiv(minus_y, b))
+            }
+            _ => {
+                // `db_zero` only drops a factor that a zero lane ignores (`chain(0, _) = 0`).
+                let da = self.call(self.sigs.f3, da_helper(f) as usize, &[a, b, y]).expect("one result");
+                let db = self.call(self.sigs.f3, db_helper(f) as usize, &[a, b, y]).expect("one result");
+                (da, db)
+            }
         }
     }
 
@@ -439,6 +557,63 @@ impl<'a, 'b> Translator<'a, 'b> {
         self.b.ins().jump(exit, &[]);
     }
 
+    /// The tangent lanes of `y = f(x)`: `chain(t, f'(x))`, the derivative computed only when a
+    /// lane is nonzero where it costs a call (as `eval.rs` skips it; the lanes are zero either way).
+    fn lanes_unary(&mut self, f: Fn1, x: Value, y: Value, ta: Vec<Value>) -> Vec<Value> {
+        let inline = match f {
+            Fn1::Neg => Some(self.f64(-1.0)),
+            Fn1::Not | Fn1::Sign | Fn1::Floor | Fn1::Ceil => Some(self.f64(0.0)),
+            Fn1::Sqrt => {
+                let half = self.f64(0.5);
+                Some(self.b.ins().fdiv(half, y))
+            }
+            Fn1::Exp => Some(y),
+            _ => None,
+        };
+        match inline {
+            Some(d) => ta.into_iter().map(|t| self.chain(t, d)).collect(),
+            None => self.guarded(&ta.clone(), |t| {
+                let d = t.call(t.sigs.d1, d1_helper(f) as usize, &[x, y]).expect("one result");
+                ta.into_iter().map(|l| t.chain(l, d)).collect()
+            }),
+        }
+    }
+
+    /// The tangent lanes of `z = f(x, y)` for the functions with a derivative call.
+    fn lanes_binary(&mut self, f: Fn2, x: Value, y: Value, z: Value, ta: Vec<Value>, tb: Vec<Value>) -> Vec<Value> {
+        let all: Vec<Value> = ta.iter().chain(&tb).copied().collect();
+        self.guarded(&all, |t| {
+            let (da, db) = t.arithmetic_derivative(f, x, y, z);
+            t.chain2(&ta, da, &tb, db)
+        })
+    }
+
+    /// `compute()` where some of `lanes` is nonzero (NaN included), else zeros, as `eval.rs`'s
+    /// `all_zero` test.
+    fn guarded(&mut self, lanes: &[Value], compute: impl FnOnce(&mut Self) -> Vec<Value>) -> Vec<Value> {
+        let mut any = None;
+        for &t in lanes {
+            let nonzero = self.is_nonzero(t);
+            any = Some(match any {
+                None => nonzero,
+                Some(a) => self.b.ins().bor(a, nonzero),
+            });
+        }
+        let Some(any) = any else { return compute(self) };
+        let (work, done) = (self.b.create_block(), self.b.create_block());
+        for _ in 0..self.lanes {
+            self.b.append_block_param(done, types::F64);
+        }
+        let zero = self.f64(0.0);
+        let zeros = vec![BlockArg::Value(zero); self.lanes];
+        self.b.ins().brif(any, work, &[], done, &zeros);
+        self.b.switch_to_block(work);
+        let result: Vec<BlockArg> = compute(self).into_iter().map(BlockArg::Value).collect();
+        self.b.ins().jump(done, &result);
+        self.b.switch_to_block(done);
+        self.b.block_params(done).to_vec()
+    }
+
     fn run(mut self) {
         let tape = self.tape;
         let mut open = true;
@@ -449,36 +624,86 @@ impl<'a, 'b> Translator<'a, 'b> {
             match op {
                 Op::Copy { dst, src } => {
                     let x = self.get(src);
+                    if self.lanes > 0 {
+                        let t = self.tget(src);
+                        self.tset(dst, t);
+                    }
                     self.set(dst, x);
                 }
                 Op::Add { .. } | Op::Sub { .. } | Op::Mul { .. } | Op::Div { .. } => {
                     let Some((f, dst, a, b)) = op.arithmetic() else { unreachable!("arithmetic") };
                     let (x, y) = (self.get(a), self.get(b));
                     let z = self.binary(f, x, y);
+                    if self.lanes > 0 {
+                        let (ta, tb) = (self.tget(a), self.tget(b));
+                        let t = (0..self.lanes)
+                            .map(|l| match f {
+                                Fn2::Add => self.b.ins().fadd(ta[l], tb[l]),
+                                Fn2::Sub => self.b.ins().fsub(ta[l], tb[l]),
+                                Fn2::Mul => {
+                                    let (p, q) = (self.chain(ta[l], y), self.chain(tb[l], x));
+                                    self.b.ins().fadd(p, q)
+                                }
+                                _ => {
+                                    let q = self.chain(tb[l], z);
+                                    let d = self.b.ins().fsub(ta[l], q);
+                                    self.b.ins().fdiv(d, y)
+                                }
+                            })
+                            .collect();
+                        self.tset(dst, t);
+                    }
                     self.set(dst, z);
                 }
                 Op::SubMul { .. } | Op::SubDiv { .. } | Op::SubSub { .. } | Op::MulSub { .. } | Op::MulMul { .. } | Op::DivMul { .. } | Op::AddMul { .. } => {
                     let Some(fusion) = op.fusion() else { unreachable!("fused") };
                     let (x, y, z) = (self.get(fusion.a), self.get(fusion.b), self.get(fusion.c));
                     let m = self.binary(fusion.inner, x, y);
-                    let value = if fusion.swap { self.binary(fusion.outer, z, m) } else { self.binary(fusion.outer, m, z) };
+                    let (l, r) = if fusion.swap { (z, m) } else { (m, z) };
+                    let value = self.binary(fusion.outer, l, r);
+                    if self.lanes > 0 {
+                        let (ta, tb, tc) = (self.tget(fusion.a), self.tget(fusion.b), self.tget(fusion.c));
+                        let (dx, dy) = self.arithmetic_derivative(fusion.inner, x, y, m);
+                        let (dl, dr) = self.arithmetic_derivative(fusion.outer, l, r, value);
+                        let tm = self.chain2(&ta, dx, &tb, dy);
+                        let t = if fusion.swap { self.chain2(&tc, dl, &tm, dr) } else { self.chain2(&tm, dl, &tc, dr) };
+                        self.tset(fusion.dst, t);
+                    }
                     self.set(fusion.dst, value);
                 }
                 Op::PowI { dst, a, n } => {
                     let x = self.get(a);
                     let y = self.powi(x, n);
+                    if self.lanes > 0 {
+                        let ta = self.tget(a);
+                        let factor = self.f64(n as f64);
+                        let p = self.powi(x, n.wrapping_sub(1));
+                        let d = self.b.ins().fmul(factor, p);
+                        let t = ta.into_iter().map(|t| self.chain(t, d)).collect();
+                        self.tset(dst, t);
+                    }
                     self.set(dst, y);
                 }
                 Op::Neg { .. } | Op::Sqrt { .. } | Op::Exp { .. } | Op::Abs { .. } | Op::Unary { .. } => {
                     let Some((f, dst, a)) = op.as_unary() else { unreachable!("unary") };
                     let x = self.get(a);
                     let y = self.unary(f, x);
+                    if self.lanes > 0 {
+                        let ta = self.tget(a);
+                        let t = self.lanes_unary(f, x, y, ta);
+                        self.tset(dst, t);
+                    }
                     self.set(dst, y);
                 }
                 Op::Pow { .. } | Op::Min { .. } | Op::Max { .. } | Op::Binary { .. } => {
                     let Some((f, dst, a, b)) = op.as_binary() else { unreachable!("binary") };
                     let (x, y) = (self.get(a), self.get(b));
                     let z = self.binary(f, x, y);
+                    if self.lanes > 0 {
+                        let (ta, tb) = (self.tget(a), self.tget(b));
+                        let t = self.lanes_binary(f, x, y, z, ta, tb);
+                        self.tset(dst, t);
+                    }
                     self.set(dst, z);
                 }
                 Op::IfSelect { dst, cond, a, b } => {
@@ -486,6 +711,11 @@ impl<'a, 'b> Translator<'a, 'b> {
                     let c = self.is_nonzero(c);
                     let (x, y) = (self.get(a), self.get(b));
                     let z = self.b.ins().select(c, x, y);
+                    if self.lanes > 0 {
+                        let (ta, tb) = (self.tget(a), self.tget(b));
+                        let t = (0..self.lanes).map(|l| self.b.ins().select(c, ta[l], tb[l])).collect();
+                        self.tset(dst, t);
+                    }
                     self.set(dst, z);
                 }
                 Op::Select { dst, index, args, n } => {
@@ -494,10 +724,18 @@ impl<'a, 'b> Translator<'a, 'b> {
                     let status = self.status;
                     let chosen = self.call(self.sigs.select, select_helper as *const () as usize, &[k, n_value, status]).expect("one result");
                     let mut value = self.get(args);
+                    let mut tangent = if self.lanes > 0 { self.tget(args) } else { Vec::new() };
                     for i in 1..n {
                         let is = self.b.ins().icmp_imm_u(IntCC::Equal, chosen, i as i64);
                         let candidate = self.get(args + i);
                         value = self.b.ins().select(is, candidate, value);
+                        if self.lanes > 0 {
+                            let t = self.tget(args + i);
+                            tangent = (0..self.lanes).map(|l| self.b.ins().select(is, t[l], tangent[l])).collect();
+                        }
+                    }
+                    if self.lanes > 0 {
+                        self.tset(dst, tangent);
                     }
                     self.set(dst, value);
                 }
@@ -511,6 +749,22 @@ impl<'a, 'b> Translator<'a, 'b> {
                     let data = self.b.ins().iadd_imm_u(self.tables, (table as usize * size_of::<TableData>()) as i64);
                     let n_value = self.b.ins().iconst(self.ptr, n as i64);
                     let y = self.call(self.sigs.table, table_helper as *const () as usize, &[data, x, n_value]).expect("one result");
+                    if self.lanes > 0 {
+                        // The tangents through the interpreter's own code (its sum's order and start).
+                        let lanes = self.lanes as u32;
+                        let seeds = self.b.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, n.max(1) * lanes * 8, 3));
+                        for i in 0..n {
+                            let t = self.tget(args + i);
+                            for (l, t) in t.into_iter().enumerate() {
+                                self.b.ins().stack_store(self.ptr, t, seeds, ((i * lanes + l as u32) * 8) as i32);
+                            }
+                        }
+                        let out = self.b.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, lanes * 8, 3));
+                        let (seeds_addr, out_addr) = (self.b.ins().stack_addr(self.ptr, seeds, 0), self.b.ins().stack_addr(self.ptr, out, 0));
+                        self.call(self.sigs.table_lanes, table_lanes_helper as *const () as usize, &[data, x, n_value, seeds_addr, out_addr]);
+                        let t = (0..lanes).map(|l| self.b.ins().stack_load(self.ptr, types::F64, out, (l * 8) as i32)).collect();
+                        self.tset(dst, t);
+                    }
                     self.set(dst, y);
                 }
                 Op::Jump { target } => {
@@ -586,6 +840,12 @@ impl<'a, 'b> Translator<'a, 'b> {
         for &(slot, r) in &self.tape.outputs {
             let x = self.get(r);
             self.b.ins().store(MemFlagsData::trusted(), x, self.outputs, slot as i32 * 8);
+            if self.lanes > 0 {
+                let stride = (self.lanes * 8) as i32;
+                for (l, t) in self.tget(r).into_iter().enumerate() {
+                    self.b.ins().store(MemFlagsData::trusted(), t, self.tangents, slot as i32 * stride + l as i32 * 8);
+                }
+            }
         }
         self.b.ins().return_(&[]);
     }
@@ -623,6 +883,66 @@ fn fn2_helper(f: Fn2) -> extern "C" fn(f64, f64) -> f64 {
         };
     }
     helpers!(Add, Sub, Mul, Div, Pow, Lt, Le, Gt, Ge, Eq, Ne, And, Or, Atan2, Min, Max, Mod, Rem)
+}
+
+/// `d f / d x` at `(x, y = f(x))`: one per function, calling [`Fn1::derivative`].
+fn d1_helper(f: Fn1) -> extern "C" fn(f64, f64) -> f64 {
+    macro_rules! helpers {
+        ($($name:ident),*) => {
+            match f {
+                $(Fn1::$name => {
+                    extern "C" fn helper(x: f64, y: f64) -> f64 {
+                        Fn1::$name.derivative(x, y)
+                    }
+                    helper
+                })*
+            }
+        };
+    }
+    helpers!(Neg, Not, Sqrt, Exp, Log, Log10, Sin, Cos, Tan, Asin, Acos, Atan, Sinh, Cosh, Tanh, Abs, Sign, Floor, Ceil)
+}
+
+/// `d f / d a` and `d f / d b` at `(a, b, y = f(a, b))`, calling [`Fn2::derivative`] (with
+/// `db_zero` false: the factor it drops multiplies zero lanes only, which `chain` makes 0).
+fn da_helper(f: Fn2) -> extern "C" fn(f64, f64, f64) -> f64 {
+    macro_rules! helpers {
+        ($($name:ident),*) => {
+            match f {
+                $(Fn2::$name => {
+                    extern "C" fn helper(a: f64, b: f64, y: f64) -> f64 {
+                        Fn2::$name.derivative(a, b, y, false).0
+                    }
+                    helper
+                })*
+            }
+        };
+    }
+    helpers!(Add, Sub, Mul, Div, Pow, Lt, Le, Gt, Ge, Eq, Ne, And, Or, Atan2, Min, Max, Mod, Rem)
+}
+
+fn db_helper(f: Fn2) -> extern "C" fn(f64, f64, f64) -> f64 {
+    macro_rules! helpers {
+        ($($name:ident),*) => {
+            match f {
+                $(Fn2::$name => {
+                    extern "C" fn helper(a: f64, b: f64, y: f64) -> f64 {
+                        Fn2::$name.derivative(a, b, y, false).1
+                    }
+                    helper
+                })*
+            }
+        };
+    }
+    helpers!(Add, Sub, Mul, Div, Pow, Lt, Le, Gt, Ge, Eq, Ne, And, Or, Atan2, Min, Max, Mod, Rem)
+}
+
+/// The tangent lanes of a table call, as `eval.rs` computes them: `out[l]` is the sum over the
+/// arguments of `chain(seeds[i][l], gradient[i])`.
+extern "C" fn table_lanes_helper(table: *const TableData, args: *const f64, n: usize, seeds: *const [f64; LANES], out: *mut [f64; LANES]) {
+    // SAFETY: as `table_helper`; `seeds` points at the `n` lane arrays and `out` at one, on the
+    // native code's stack.
+    let (data, x, ta, out) = unsafe { (&*table, std::slice::from_raw_parts(args, n), std::slice::from_raw_parts(seeds, n), &mut *out) };
+    *out = super::eval::table_tangents(data, x, ta);
 }
 
 extern "C" fn powi_helper(x: f64, n: i32) -> f64 {
