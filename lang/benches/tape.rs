@@ -265,6 +265,7 @@ fn bench(c: &mut Criterion) {
     // LANES directions in one pass (the Jacobian's colour groups), against as many single sweeps.
     let lane_seeds: Vec<[f64; LANES]> = (0..N_INPUTS).map(|i| std::array::from_fn(|l| if i == T + l { 1.0 } else { 0.0 })).collect();
     let mut lane_tangents = vec![[0.0; LANES]; N_RESIDUALS];
+    let native_tangents = if tape.compile_native_tangents() { "compiled" } else { "not compiled" };
     c.bench_function("residuals/tape_with_tangents_8_lanes", |bench| {
         bench.iter(|| tape.eval_with_tangents(black_box(&x), black_box(&lane_seeds), &mut on_tape, &mut lane_tangents, &mut ws))
     });
@@ -282,7 +283,15 @@ fn bench(c: &mut Criterion) {
     let eight = min_time(|| {
         let _ = tape.eval_with_tangents(black_box(&x), black_box(&lane_seeds), &mut on_tape, &mut lane_tangents, &mut ws);
     });
-    println!("min over {ROUNDS} rounds of {BATCH} calls: one tangent {one:.1} ns ({:.2}x the values), {LANES} lanes {eight:.1} ns ({:.2}x)", one / tape_min, eight / tape_min);
+    let eight_interpreted = min_time(|| {
+        let _ = tape.eval_with_tangents_interpreted(black_box(&x), black_box(&lane_seeds), &mut on_tape, &mut lane_tangents, &mut ws);
+    });
+    println!(
+        "min over {ROUNDS} rounds of {BATCH} calls: one tangent {one:.1} ns ({:.2}x the interpreted values), {LANES} lanes interpreted {eight_interpreted:.1} ns ({:.2}x), native {eight:.1} ns ({:.2}x the native values, {native_tangents})",
+        one / tape_min,
+        eight_interpreted / tape_min,
+        eight / jit_min
+    );
     let equations = m.model.equations.clone();
     c.bench_function("compile", |bench| bench.iter(|| compile_residuals(black_box(&equations), &slots, &m.model)));
 }

@@ -42,7 +42,7 @@ use super::op::{powi, Fn1, Fn2, Op};
 use super::{EvalStatus, Tape, ASSERT_FAILED, LANES, LOOP_LIMIT, LOOP_LIMIT_HIT, SELECT_OUT_OF_RANGE, ZERO_STEP};
 use crate::tables::TableData;
 use cranelift_codegen::ir::condcodes::{FloatCC, IntCC};
-use cranelift_codegen::ir::{types, AbiParam, Block, BlockArg, InstBuilder, MemFlagsData, SigRef, Signature, StackSlotData, StackSlotKind, Type, Value};
+use cranelift_codegen::ir::{types, AbiParam, Block, BlockArg, Endianness, InstBuilder, MemFlagsData, SigRef, Signature, StackSlotData, StackSlotKind, Type, Value};
 use cranelift_codegen::isa::OwnedTargetIsa;
 use cranelift_codegen::settings::{self, Configurable};
 use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext, Variable};
@@ -242,6 +242,15 @@ fn supported(tape: &Tape) -> bool {
         })
 }
 
+/// Two tangent lanes in one SIMD value (SSE2 on x86-64: every lane operation is the scalar
+/// IEEE operation).
+const LANE_PAIR: Type = types::F64X2;
+
+/// Flags of the tangent loads and stores: the slices of `[f64; LANES]` are 8-byte aligned only.
+fn unaligned() -> MemFlagsData {
+    MemFlagsData::new().with_notrap()
+}
+
 /// The signatures of the helper calls.
 struct Sigs {
     f1: SigRef,
@@ -339,14 +348,15 @@ impl<'a, 'b> Translator<'a, 'b> {
             self.b.def_var(v, value);
         }
         if self.lanes > 0 {
-            let mut initial = vec![vec![zero; self.lanes]; self.tape.n_regs];
+            let zeros = self.b.ins().splat(LANE_PAIR, zero);
+            let mut initial = vec![vec![zeros; self.pairs()]; self.tape.n_regs];
             let stride = (self.lanes * 8) as i32;
             for &(r, slot) in &self.tape.inputs {
-                initial[r as usize] = (0..self.lanes).map(|l| self.b.ins().load(types::F64, MemFlagsData::trusted(), seeds, slot as i32 * stride + l as i32 * 8)).collect();
+                initial[r as usize] = (0..self.pairs()).map(|j| self.b.ins().load(LANE_PAIR, unaligned(), seeds, slot as i32 * stride + j as i32 * 16)).collect();
             }
             for (r, lanes) in initial.into_iter().enumerate() {
                 for (l, value) in lanes.into_iter().enumerate() {
-                    let v = self.b.declare_var(types::F64);
+                    let v = self.b.declare_var(LANE_PAIR);
                     debug_assert_eq!(v, self.tvar(r as u32, l));
                     self.b.def_var(v, value);
                 }
@@ -354,13 +364,29 @@ impl<'a, 'b> Translator<'a, 'b> {
         }
     }
 
-    /// The variable of lane `l` of register `r`'s tangent.
-    fn tvar(&self, r: u32, l: usize) -> Variable {
-        Variable::from_u32(self.tape.n_regs as u32 + r * self.lanes as u32 + l as u32)
+    /// Tangent variables per register: each holds two lanes.
+    fn pairs(&self) -> usize {
+        self.lanes / 2
+    }
+
+    /// The variable of lanes `2 j, 2 j + 1` of register `r`'s tangent.
+    fn tvar(&self, r: u32, j: usize) -> Variable {
+        Variable::from_u32(self.tape.n_regs as u32 + r * self.pairs() as u32 + j as u32)
     }
 
     fn tget(&mut self, r: u32) -> Vec<Value> {
-        (0..self.lanes).map(|l| self.b.use_var(self.tvar(r, l))).collect()
+        (0..self.pairs()).map(|j| self.b.use_var(self.tvar(r, j))).collect()
+    }
+
+    fn splat(&mut self, x: Value) -> Value {
+        self.b.ins().splat(LANE_PAIR, x)
+    }
+
+    /// All ones in the lanes of `t` that are nonzero (NaN included), as the `f64` bits.
+    fn nonzero_mask(&mut self, t: Value) -> Value {
+        let zero = self.f64(0.0);
+        let zeros = self.splat(zero);
+        self.b.ins().fcmp(FloatCC::NotEqual, t, zeros)
     }
 
     fn tset(&mut self, r: u32, lanes: Vec<Value>) {
@@ -369,17 +395,19 @@ impl<'a, 'b> Translator<'a, 'b> {
         }
     }
 
-    /// `chain(t, d)` of `eval.rs`: `t * d`, but 0 where `t` is 0.
+    /// `chain(t, d)` of `eval.rs` on a pair of lanes `t` and a scalar `d`: `t * d`, but +0.0
+    /// where `t` is 0 (the product masked with `t != 0`: the mask's zero bits are +0.0).
     fn chain(&mut self, t: Value, d: Value) -> Value {
+        let d = self.splat(d);
         let product = self.b.ins().fmul(t, d);
-        let zero_t = self.is_zero(t);
-        let zero = self.f64(0.0);
-        self.b.ins().select(zero_t, zero, product)
+        let mask = self.nonzero_mask(t);
+        let mask = self.b.ins().bitcast(LANE_PAIR, MemFlagsData::new().with_endianness(Endianness::Little), mask);
+        self.b.ins().band(product, mask)
     }
 
     /// `chain(ta, da) + chain(tb, db)` lane by lane.
     fn chain2(&mut self, ta: &[Value], da: Value, tb: &[Value], db: Value) -> Vec<Value> {
-        (0..self.lanes)
+        (0..self.pairs())
             .map(|l| {
                 let (x, y) = (self.chain(ta[l], da), self.chain(tb[l], db));
                 self.b.ins().fadd(x, y)
@@ -593,19 +621,21 @@ impl<'a, 'b> Translator<'a, 'b> {
     fn guarded(&mut self, lanes: &[Value], compute: impl FnOnce(&mut Self) -> Vec<Value>) -> Vec<Value> {
         let mut any = None;
         for &t in lanes {
-            let nonzero = self.is_nonzero(t);
+            let nonzero = self.nonzero_mask(t);
             any = Some(match any {
                 None => nonzero,
                 Some(a) => self.b.ins().bor(a, nonzero),
             });
         }
         let Some(any) = any else { return compute(self) };
+        let any = self.b.ins().vany_true(any);
         let (work, done) = (self.b.create_block(), self.b.create_block());
-        for _ in 0..self.lanes {
-            self.b.append_block_param(done, types::F64);
+        for _ in 0..self.pairs() {
+            self.b.append_block_param(done, LANE_PAIR);
         }
         let zero = self.f64(0.0);
-        let zeros = vec![BlockArg::Value(zero); self.lanes];
+        let zero = self.splat(zero);
+        let zeros = vec![BlockArg::Value(zero); self.pairs()];
         self.b.ins().brif(any, work, &[], done, &zeros);
         self.b.switch_to_block(work);
         let result: Vec<BlockArg> = compute(self).into_iter().map(BlockArg::Value).collect();
@@ -636,7 +666,7 @@ impl<'a, 'b> Translator<'a, 'b> {
                     let z = self.binary(f, x, y);
                     if self.lanes > 0 {
                         let (ta, tb) = (self.tget(a), self.tget(b));
-                        let t = (0..self.lanes)
+                        let t = (0..self.pairs())
                             .map(|l| match f {
                                 Fn2::Add => self.b.ins().fadd(ta[l], tb[l]),
                                 Fn2::Sub => self.b.ins().fsub(ta[l], tb[l]),
@@ -647,6 +677,7 @@ impl<'a, 'b> Translator<'a, 'b> {
                                 _ => {
                                     let q = self.chain(tb[l], z);
                                     let d = self.b.ins().fsub(ta[l], q);
+                                    let y = self.splat(y);
                                     self.b.ins().fdiv(d, y)
                                 }
                             })
@@ -713,7 +744,7 @@ impl<'a, 'b> Translator<'a, 'b> {
                     let z = self.b.ins().select(c, x, y);
                     if self.lanes > 0 {
                         let (ta, tb) = (self.tget(a), self.tget(b));
-                        let t = (0..self.lanes).map(|l| self.b.ins().select(c, ta[l], tb[l])).collect();
+                        let t = (0..self.pairs()).map(|l| self.b.ins().select(c, ta[l], tb[l])).collect();
                         self.tset(dst, t);
                     }
                     self.set(dst, z);
@@ -731,7 +762,7 @@ impl<'a, 'b> Translator<'a, 'b> {
                         value = self.b.ins().select(is, candidate, value);
                         if self.lanes > 0 {
                             let t = self.tget(args + i);
-                            tangent = (0..self.lanes).map(|l| self.b.ins().select(is, t[l], tangent[l])).collect();
+                            tangent = (0..self.pairs()).map(|l| self.b.ins().select(is, t[l], tangent[l])).collect();
                         }
                     }
                     if self.lanes > 0 {
@@ -752,17 +783,17 @@ impl<'a, 'b> Translator<'a, 'b> {
                     if self.lanes > 0 {
                         // The tangents through the interpreter's own code (its sum's order and start).
                         let lanes = self.lanes as u32;
-                        let seeds = self.b.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, n.max(1) * lanes * 8, 3));
+                        let seeds = self.b.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, n.max(1) * lanes * 8, 4));
                         for i in 0..n {
                             let t = self.tget(args + i);
-                            for (l, t) in t.into_iter().enumerate() {
-                                self.b.ins().stack_store(self.ptr, t, seeds, ((i * lanes + l as u32) * 8) as i32);
+                            for (j, t) in t.into_iter().enumerate() {
+                                self.b.ins().stack_store(self.ptr, t, seeds, ((i * lanes + 2 * j as u32) * 8) as i32);
                             }
                         }
-                        let out = self.b.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, lanes * 8, 3));
+                        let out = self.b.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, lanes * 8, 4));
                         let (seeds_addr, out_addr) = (self.b.ins().stack_addr(self.ptr, seeds, 0), self.b.ins().stack_addr(self.ptr, out, 0));
                         self.call(self.sigs.table_lanes, table_lanes_helper as *const () as usize, &[data, x, n_value, seeds_addr, out_addr]);
-                        let t = (0..lanes).map(|l| self.b.ins().stack_load(self.ptr, types::F64, out, (l * 8) as i32)).collect();
+                        let t = (0..lanes / 2).map(|j| self.b.ins().stack_load(self.ptr, LANE_PAIR, out, (j * 16) as i32)).collect();
                         self.tset(dst, t);
                     }
                     self.set(dst, y);
@@ -842,8 +873,8 @@ impl<'a, 'b> Translator<'a, 'b> {
             self.b.ins().store(MemFlagsData::trusted(), x, self.outputs, slot as i32 * 8);
             if self.lanes > 0 {
                 let stride = (self.lanes * 8) as i32;
-                for (l, t) in self.tget(r).into_iter().enumerate() {
-                    self.b.ins().store(MemFlagsData::trusted(), t, self.tangents, slot as i32 * stride + l as i32 * 8);
+                for (j, t) in self.tget(r).into_iter().enumerate() {
+                    self.b.ins().store(unaligned(), t, self.tangents, slot as i32 * stride + j as i32 * 16);
                 }
             }
         }
