@@ -36,16 +36,19 @@
 //! dispatch and a round trip through memory per instruction.
 //!
 //! # Native code
-//! With the cargo feature `jit` (on by default) [`Tape::eval`] runs native code made by
-//! Cranelift (`tape/native.rs`): one machine function per tape, compiled on the tape's 4th
+//! With the cargo feature `jit` (on by default) [`Tape::eval`] and [`Tape::eval_with_tangents`]
+//! run native code made by Cranelift (`tape/native.rs`): one machine function per tape and
+//! pass, compiled on the tape's 4th
 //! evaluation (so that tapes run a few times do not pay for it; [`Tape::compile_native`]
 //! compiles at once), shared by the tape's clones and callable from several threads. It gives
 //! the interpreter's results bit for bit (same IEEE operations in the same order; library
 //! functions, tables and `Select` through calls of the interpreter's own functions) and the
 //! same [`EvalStatus`]; a tape it cannot translate stays interpreted. On the benchmark model it
-//! runs at 1.05x the hand-written Rust. The environment variable `HYB_JIT=0` keeps every tape
-//! interpreted (for comparison and debugging); [`Tape::eval_interpreted`] always interprets.
-//! The tangent passes are interpreted.
+//! runs at 1.05x the hand-written Rust, and the 8-lane tangent pass 1.6x faster than
+//! interpreted. The environment variable `HYB_JIT=0` keeps every tape interpreted (for
+//! comparison and debugging); [`Tape::eval_interpreted`] and
+//! [`Tape::eval_with_tangents_interpreted`] always interpret. The single-direction pass
+//! ([`Tape::eval_with_tangent`], [`Tape::jacobian`]) is interpreted.
 //!
 //! # Derivatives
 //! [`Tape::eval_with_tangent`] runs forward-mode AD over the same instructions (one directional

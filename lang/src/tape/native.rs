@@ -1,5 +1,6 @@
-//! Native code for a tape through Cranelift: the values pass ([`Tape::eval`]) as one machine
-//! function per tape, bit for bit what the interpreter gives.
+//! Native code for a tape through Cranelift: the values pass ([`Tape::eval`]) and the
+//! [`LANES`] tangent pass ([`Tape::eval_with_tangents`], the Jacobian's) as one machine function
+//! each per tape, bit for bit what the interpreter gives.
 //!
 //! # What is compiled, and how
 //! Each register is a Cranelift variable, so the register allocator keeps values in machine
@@ -16,14 +17,24 @@
 //! [`Fn2::apply`], [`TableData::eval`]), so they give the same bits. Jumps, loop guards (with
 //! [`LOOP_LIMIT`]), `for` checks, asserts and the status flags follow `eval.rs` case by case.
 //!
+//! The tangent pass keeps two lanes per SIMD value (`F64X2`, four per register) and follows
+//! `eval.rs`'s rules lane by lane: `chain(t, d)` (0 for a zero tangent) as the product masked
+//! with `t != 0`, the same derivative factors (inline for the arithmetic, else the
+//! interpreter's [`Fn1::derivative`] / [`Fn2::derivative`] by call, skipped where every lane is
+//! zero as the interpreter skips them), tables through the interpreter's own tangent code. NaN
+//! lanes may differ in sign or payload only (Rust leaves those unspecified; the two sides may
+//! order a commutative operation's operands differently). `eval_with_tangent` (one direction)
+//! and `jacobian` stay interpreted.
+//!
 //! A tape the translator does not handle (a `Select` over no registers, a table index outside
 //! the tape's tables, slots too far for an address offset), or any failure inside Cranelift,
 //! leaves the tape interpreted: native code is an optimization, never a new way to fail.
 //!
 //! # When
-//! A tape is compiled on its [`COMPILE_AFTER`]-th evaluation (once, shared by every clone),
-//! so that tapes evaluated only a few times (initialization, one-off sweeps) do not pay the
-//! compile time; [`Tape::compile_native`] compiles at once. The environment variable
+//! A tape is compiled on its [`COMPILE_AFTER`]-th evaluation (once, shared by every clone; the
+//! tangent pass on its own count), so that tapes evaluated only a few times (initialization,
+//! one-off sweeps) do not pay the compile time; [`Tape::compile_native`] and
+//! [`Tape::compile_native_tangents`] compile at once. The environment variable
 //! `HYB_JIT=0` (read once per process) keeps every tape interpreted, for comparison and
 //! debugging; the cargo feature `jit` (on by default) builds this module at all.
 //!
