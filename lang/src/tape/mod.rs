@@ -184,7 +184,9 @@ pub struct Tape {
     /// so a tape's instructions are never changed after it is built.
     #[cfg(feature = "jit")]
     native: native::Native,
+    /// Without the `jit` feature: nothing (kept so that the constructor is the same in both builds).
     #[cfg(not(feature = "jit"))]
+    #[allow(dead_code)]
     native: (),
 }
 
