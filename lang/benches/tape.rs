@@ -224,22 +224,39 @@ fn bench(c: &mut Criterion) {
     let x = operating_point();
     let mut ws = tape.workspace();
     let (mut on_tape, mut native) = (vec![0.0; N_RESIDUALS], vec![0.0; N_RESIDUALS]);
-    assert!(tape.eval(&x, &mut on_tape, &mut ws).is_ok());
+    assert!(tape.eval_interpreted(&x, &mut on_tape, &mut ws).is_ok());
     native_residuals(&x, &mut native);
     for (k, (a, b)) in on_tape.iter().zip(&native).enumerate() {
         assert!((a - b).abs() <= 1e-12 * a.abs().max(b.abs()).max(1.0), "residual {k}: tape {a}, native {b}");
     }
 
-    let (native_min, tape_min) = (
+    // The tape's own native code (`tape/native.rs`), made now rather than on the first calls.
+    let started = std::time::Instant::now();
+    let jit = tape.compile_native();
+    let jit_time = started.elapsed();
+    println!("native code of the tape: {jit} (HYB_JIT=0 turns it off), compiled in {jit_time:?}");
+    let mut jitted = vec![0.0; N_RESIDUALS];
+    assert!(tape.eval(&x, &mut jitted, &mut ws).is_ok());
+    assert!(jitted.iter().zip(&on_tape).all(|(a, b)| a.to_bits() == b.to_bits()), "native code differs from the interpreter");
+
+    let (native_min, tape_min, jit_min) = (
         min_time(|| native_residuals(black_box(&x), black_box(&mut native))),
         min_time(|| {
-            let _ = tape.eval(black_box(&x), black_box(&mut on_tape), &mut ws);
+            let _ = tape.eval_interpreted(black_box(&x), black_box(&mut on_tape), &mut ws);
+        }),
+        min_time(|| {
+            let _ = tape.eval(black_box(&x), black_box(&mut jitted), &mut ws);
         }),
     );
-    println!("min over {ROUNDS} rounds of {BATCH} calls: native {native_min:.1} ns, tape {tape_min:.1} ns ({:.2}x)", tape_min / native_min);
+    println!(
+        "min over {ROUNDS} rounds of {BATCH} calls: hand-written {native_min:.1} ns, interpreted tape {tape_min:.1} ns ({:.2}x), tape native code {jit_min:.1} ns ({:.2}x)",
+        tape_min / native_min,
+        jit_min / native_min
+    );
 
     c.bench_function("residuals/native", |bench| bench.iter(|| native_residuals(black_box(&x), black_box(&mut native))));
-    c.bench_function("residuals/tape", |bench| bench.iter(|| tape.eval(black_box(&x), black_box(&mut on_tape), &mut ws)));
+    c.bench_function("residuals/tape", |bench| bench.iter(|| tape.eval_interpreted(black_box(&x), black_box(&mut on_tape), &mut ws)));
+    c.bench_function("residuals/tape_jit", |bench| bench.iter(|| tape.eval(black_box(&x), black_box(&mut jitted), &mut ws)));
     let seeds: Vec<f64> = (0..N_INPUTS).map(|i| if i == T { 1.0 } else { 0.0 }).collect();
     let mut tangents = vec![0.0; N_RESIDUALS];
     c.bench_function("residuals/tape_with_tangent", |bench| {
@@ -248,6 +265,7 @@ fn bench(c: &mut Criterion) {
     // LANES directions in one pass (the Jacobian's colour groups), against as many single sweeps.
     let lane_seeds: Vec<[f64; LANES]> = (0..N_INPUTS).map(|i| std::array::from_fn(|l| if i == T + l { 1.0 } else { 0.0 })).collect();
     let mut lane_tangents = vec![[0.0; LANES]; N_RESIDUALS];
+    let native_tangents = if tape.compile_native_tangents() { "compiled" } else { "not compiled" };
     c.bench_function("residuals/tape_with_tangents_8_lanes", |bench| {
         bench.iter(|| tape.eval_with_tangents(black_box(&x), black_box(&lane_seeds), &mut on_tape, &mut lane_tangents, &mut ws))
     });
@@ -265,7 +283,15 @@ fn bench(c: &mut Criterion) {
     let eight = min_time(|| {
         let _ = tape.eval_with_tangents(black_box(&x), black_box(&lane_seeds), &mut on_tape, &mut lane_tangents, &mut ws);
     });
-    println!("min over {ROUNDS} rounds of {BATCH} calls: one tangent {one:.1} ns ({:.2}x the values), {LANES} lanes {eight:.1} ns ({:.2}x)", one / tape_min, eight / tape_min);
+    let eight_interpreted = min_time(|| {
+        let _ = tape.eval_with_tangents_interpreted(black_box(&x), black_box(&lane_seeds), &mut on_tape, &mut lane_tangents, &mut ws);
+    });
+    println!(
+        "min over {ROUNDS} rounds of {BATCH} calls: one tangent {one:.1} ns ({:.2}x the interpreted values), {LANES} lanes interpreted {eight_interpreted:.1} ns ({:.2}x), native {eight:.1} ns ({:.2}x the native values, {native_tangents})",
+        one / tape_min,
+        eight_interpreted / tape_min,
+        eight / jit_min
+    );
     let equations = m.model.equations.clone();
     c.bench_function("compile", |bench| bench.iter(|| compile_residuals(black_box(&equations), &slots, &m.model)));
 }

@@ -31,11 +31,24 @@
 //! instructions and indexes registers and slots without bounds checks: [`Tape::validate`]
 //! checks every index and jump target once when the tape is built, the tape ends with
 //! [`Op::End`], and the entry points check the slices' and the workspace's sizes on every call.
-//! On the benchmark model (`lang/benches/tape.rs`) a residual evaluation costs about 3 times
-//! the hand-written Rust (2.3x to 3.2x measured, 4.6x before these passes); what remains is
-//! one dispatch and a round trip through memory per instruction, which only native code
-//! generation would remove. Evaluation is behind the three entry points `eval`,
-//! `eval_with_tangent` and `eval_with_tangents`, which a code generator can take over.
+//! On the benchmark model (`lang/benches/tape.rs`) an interpreted residual evaluation costs
+//! about 3.5 times the hand-written Rust (4.6x before these passes); what remains is one
+//! dispatch and a round trip through memory per instruction.
+//!
+//! # Native code
+//! With the cargo feature `jit` (on by default) [`Tape::eval`] and [`Tape::eval_with_tangents`]
+//! run native code made by Cranelift (`tape/native.rs`): one machine function per tape and
+//! pass, compiled on the tape's 4th
+//! evaluation (so that tapes run a few times do not pay for it; [`Tape::compile_native`]
+//! compiles at once), shared by the tape's clones and callable from several threads. It gives
+//! the interpreter's results bit for bit (same IEEE operations in the same order; library
+//! functions, tables and `Select` through calls of the interpreter's own functions) and the
+//! same [`EvalStatus`]; a tape it cannot translate stays interpreted. On the benchmark model it
+//! runs at 1.05x the hand-written Rust, and the 8-lane tangent pass 1.6x faster than
+//! interpreted. The environment variable `HYB_JIT=0` keeps every tape interpreted (for
+//! comparison and debugging); [`Tape::eval_interpreted`] and
+//! [`Tape::eval_with_tangents_interpreted`] always interpret. The single-direction pass
+//! ([`Tape::eval_with_tangent`], [`Tape::jacobian`]) is interpreted.
 //!
 //! # Derivatives
 //! [`Tape::eval_with_tangent`] runs forward-mode AD over the same instructions (one directional
@@ -46,6 +59,8 @@
 
 mod compile;
 mod eval;
+#[cfg(feature = "jit")]
+mod native;
 mod op;
 mod slots;
 
@@ -165,6 +180,14 @@ pub struct Tape {
     messages: Vec<String>,
     /// Sorted input slots each output slot depends on.
     dependencies: Vec<Vec<Slot>>,
+    /// The native code of the values pass, made on demand (`tape/native.rs`); clones share it,
+    /// so a tape's instructions are never changed after it is built.
+    #[cfg(feature = "jit")]
+    native: native::Native,
+    /// Without the `jit` feature: nothing (kept so that the constructor is the same in both builds).
+    #[cfg(not(feature = "jit"))]
+    #[allow(dead_code)]
+    native: (),
 }
 
 /// Registers for evaluating one [`Tape`]; make it with [`Tape::workspace`] and reuse it.
@@ -268,6 +291,25 @@ impl Tape {
             return internal("input or output slot outside the slices");
         }
         Ok(())
+    }
+
+    /// Compiles the tape to native code now rather than on its first evaluations (see
+    /// `tape/native.rs`); true when [`Tape::eval`] runs native code from now on, false when it
+    /// interprets (the `jit` feature off, `HYB_JIT=0`, or an instruction the translator does not
+    /// handle).
+    pub fn compile_native(&self) -> bool {
+        #[cfg(feature = "jit")]
+        return self.native.compiled(self).is_some();
+        #[cfg(not(feature = "jit"))]
+        false
+    }
+
+    /// [`Tape::compile_native`] for the tangent pass of [`Tape::eval_with_tangents`].
+    pub fn compile_native_tangents(&self) -> bool {
+        #[cfg(feature = "jit")]
+        return self.native.lanes_compiled(self).is_some();
+        #[cfg(not(feature = "jit"))]
+        false
     }
 
     /// One instruction per line, with the constants first.
