@@ -338,11 +338,11 @@ impl Segment {
         }
         if side == Side::Left && x > bp[0] && x <= bp[n - 1] {
             // Number of breakpoints < x: 1..n-1 here.
-            let i = bp.partition_point(|&b| b < x) - 1;
+            let i = count_below(bp, x, true) - 1;
             return Some(Segment { i, t: (x - bp[i]) / (bp[i + 1] - bp[i]), width: bp[i + 1] - bp[i], inside: true });
         }
         // Number of breakpoints <= x: 0 below the table, n at or beyond the last breakpoint.
-        let k = bp.partition_point(|&b| b <= x);
+        let k = count_below(bp, x, false);
         let (i, t, inside) = if k == 0 {
             (0, 0.0, false)
         } else if k == n {
@@ -353,6 +353,26 @@ impl Segment {
         };
         Some(Segment { i, t, width: bp[i + 1] - bp[i], inside })
     }
+}
+
+/// The number of breakpoints `b <= x` (`strict`: `b < x`) of the sorted `bp`, what
+/// `partition_point` gives, found first at the place `x` has on an evenly spaced grid and checked
+/// against its neighbours (a drive cycle, 1000+ breakpoints a second apart, is looked up several
+/// times per residual; the binary search was 7 % of a run). The check makes it exact for any
+/// grid; an uneven one falls back to the binary search.
+fn count_below(bp: &[f64], x: f64, strict: bool) -> usize {
+    let below = |b: f64| if strict { b < x } else { b <= x };
+    let n = bp.len();
+    let (Some(&first), Some(&last)) = (bp.first(), bp.last()) else { return 0 };
+    if n >= 2 && x > first && x < last {
+        let guess = (((x - first) / (last - first) * (n - 1) as f64) as usize).min(n - 2);
+        for k in [guess + 1, guess, guess + 2] {
+            if (1..n).contains(&k) && below(bp[k - 1]) && !below(bp[k]) {
+                return k;
+            }
+        }
+    }
+    bp.partition_point(|&b| below(b))
 }
 
 impl TableData {
@@ -592,6 +612,33 @@ impl TableError {
     pub fn path(&self) -> &PathBuf {
         match self {
             TableError::Io { path, .. } | TableError::Format { path, .. } => path,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::count_below;
+
+    /// The guess on an even grid and the fallback on an uneven one give `partition_point`'s
+    /// count exactly, at breakpoints, between them, outside the table and for NaN.
+    #[test]
+    fn count_below_is_the_partition_point() {
+        let even: Vec<f64> = (0..=1180).map(f64::from).collect();
+        let tenths: Vec<f64> = (0..=50).map(|i| i as f64 * 0.1).collect();
+        let uneven: Vec<f64> = (0..40).map(|i| (i as f64).powi(3) * 1e-3 - 2.0).collect();
+        let repeated = vec![0.0, 1.0, 1.0, 2.0, 3.0];
+        for bp in [&even, &tenths, &uneven, &repeated, &vec![5.0], &vec![]] {
+            let mut xs: Vec<f64> = bp.clone();
+            xs.extend(bp.windows(2).map(|w| 0.5 * (w[0] + w[1])));
+            xs.extend(bp.iter().map(|b| b + 1e-12));
+            xs.extend([f64::NEG_INFINITY, -1e9, 1e9, f64::INFINITY, f64::NAN, 0.30000000000000004, 1179.9999999999998]);
+            for x in xs {
+                for strict in [false, true] {
+                    let want = bp.partition_point(|&b| if strict { b < x } else { b <= x });
+                    assert_eq!(count_below(bp, x, strict), want, "x = {x}, strict {strict}, {} breakpoints", bp.len());
+                }
+            }
         }
     }
 }
