@@ -98,23 +98,11 @@ impl ColoredJacobian {
     /// (Self::pattern), column by column): entry `k` of column `j` at `entries[start[j] + k]`.
     /// The same values bit for bit; nothing else of `entries` is written.
     pub(super) fn entries(&mut self, tape: &Tape, inputs: &[f64], seed: impl Fn(usize) -> (f64, f64), start: &[usize], entries: &mut [f64], ws: &mut Workspace) -> EvalStatus {
-        let mut status = EvalStatus::default();
-        let (z, zp, n_states) = (self.z_start, self.zp_start, self.n_states);
-        let Self { groups, rows, seeds, values, tangents, .. } = self;
-        for pass in groups.chunks(LANES) {
-            set_seeds(seeds, pass, z, zp, n_states, &seed);
-            let s = tape.eval_with_tangents(inputs, seeds, values, tangents, ws);
-            status = status.combine(s);
-            set_seeds(seeds, pass, z, zp, n_states, &|_| (0.0, 0.0));
-            for (lane, group) in pass.iter().enumerate() {
-                for &j in group {
-                    for (entry, &i) in entries[start[j]..].iter_mut().zip(&rows[j]) {
-                        *entry = tangents[i][lane];
-                    }
-                }
+        self.sweep(tape, inputs, seed, ws, |j, k, _, value| {
+            if let Some(entry) = start.get(j).and_then(|s| entries.get_mut(s + k)) {
+                *entry = value;
             }
-        }
-        status
+        })
     }
 
     /// Writes the matrix whose column `j` is `a_j dF/dz_j + b_j dF/dz'_j`, `(a_j, b_j) =
@@ -125,6 +113,11 @@ impl ColoredJacobian {
     pub(super) fn matrix(&mut self, tape: &Tape, inputs: &[f64], seed: impl Fn(usize) -> (f64, f64), jac: &mut [f64], ws: &mut Workspace) -> EvalStatus {
         let n = self.rows.len();
         jac[..n * n].iter_mut().for_each(|x| *x = 0.0);
+        self.sweep(tape, inputs, seed, ws, |j, _, i, value| jac[j * n + i] = value)
+    }
+
+    /// The seeded passes: `put(j, k, i, value)` for entry `k` (row `i`) of every column `j`.
+    fn sweep(&mut self, tape: &Tape, inputs: &[f64], seed: impl Fn(usize) -> (f64, f64), ws: &mut Workspace, mut put: impl FnMut(usize, usize, usize, f64)) -> EvalStatus {
         let mut status = EvalStatus::default();
         let (z, zp, n_states) = (self.z_start, self.zp_start, self.n_states);
         let Self { groups, rows, seeds, values, tangents, .. } = self;
@@ -135,8 +128,8 @@ impl ColoredJacobian {
             set_seeds(seeds, pass, z, zp, n_states, &|_| (0.0, 0.0));
             for (lane, group) in pass.iter().enumerate() {
                 for &j in group {
-                    for &i in &rows[j] {
-                        jac[j * n + i] = tangents[i][lane];
+                    for (k, &i) in rows[j].iter().enumerate() {
+                        put(j, k, i, tangents[i][lane]);
                     }
                 }
             }
