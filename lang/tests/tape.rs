@@ -5,23 +5,9 @@
 #[path = "tape_support/mod.rs"]
 mod support;
 
-use hyb_lang::flat::{Builtin, Expr, FlatModel, FunctionId, VarId};
+use hyb_lang::flat::{Builtin, FlatModel, FunctionId};
 use hyb_lang::tape::{compile_algorithm, compile_outputs, compile_residuals, EvalStatus, Op, SlotLayout, Tape, TapeError, LANES, LOOP_LIMIT};
 use support::*;
-
-/// A model with variables `x` (slot 0) and `y` (slot 1).
-fn xy() -> (ModelBuilder, VarId, VarId, SlotLayout) {
-    let mut m = ModelBuilder::new();
-    let x = m.var("x");
-    let y = m.var("y");
-    let slots = SlotLayout::new().with_vars(0, [x, y]);
-    (m, x, y, slots)
-}
-
-fn compile(exprs: &[E], slots: &SlotLayout, model: &FlatModel) -> Tape {
-    let exprs: Vec<Expr> = exprs.iter().map(|e| e.0.clone()).collect();
-    compile_outputs(&exprs, slots, model).unwrap_or_else(|e| panic!("compiles: {e}"))
-}
 
 /// Values of `exprs` at `inputs`, with the status.
 fn run(tape: &Tape, inputs: &[f64]) -> (Vec<f64>, EvalStatus) {

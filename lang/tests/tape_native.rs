@@ -1,4 +1,5 @@
-//! Native code of tapes (`tape/native.rs`) against the interpreter, bit for bit: every
+//! Native code of tapes (`tape/native.rs`) against the interpreter, bit for bit (a NaN's sign
+//! and payload aside, see [`same`]): every
 //! operation and built-in (NaN, infinities and signed zeros included), branches both ways,
 //! loops, the loop limit, failed assertions, `Select` out of range, tables, random expressions,
 //! and the PHV model's equations; values and the `LANES` tangent pass. The interpreter is the reference: it is tested against Rust's
@@ -8,30 +9,23 @@
 #[path = "tape_support/mod.rs"]
 mod support;
 
-use hyb_lang::flat::{BinaryOp, Builtin, Expr, FlatModel, VarId};
+use hyb_lang::flat::{BinaryOp, Builtin, Expr, VarId};
 use hyb_lang::flatten::{flatten_file, FrontendOptions};
 use hyb_lang::source::SourceMap;
-use hyb_lang::tape::{compile_algorithm, compile_outputs, compile_residuals, EvalStatus, Op, SlotLayout, Tape, LANES, LOOP_LIMIT};
+use hyb_lang::tape::{compile_algorithm, compile_residuals, EvalStatus, Op, SlotLayout, Tape, LANES, LOOP_LIMIT};
 use proptest::prelude::*;
 use std::path::Path;
 use support::*;
 
-/// A model with variables `x` (slot 0) and `y` (slot 1).
-fn xy() -> (ModelBuilder, VarId, VarId, SlotLayout) {
-    let mut m = ModelBuilder::new();
-    let x = m.var("x");
-    let y = m.var("y");
-    let slots = SlotLayout::new().with_vars(0, [x, y]);
-    (m, x, y, slots)
+/// The same number bit for bit, or NaN on both sides: the sign and payload of a NaN are not
+/// specified (x86 passes on the first operand's NaN, and the two sides may order the operands
+/// of a commutative operation differently), so they are no result.
+fn same(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
 }
 
-fn compile(exprs: &[E], slots: &SlotLayout, model: &FlatModel) -> Tape {
-    let exprs: Vec<Expr> = exprs.iter().map(|e| e.0.clone()).collect();
-    compile_outputs(&exprs, slots, model).unwrap_or_else(|e| panic!("compiles: {e}"))
-}
-
-/// Evaluates `tape` at `inputs` interpreted and natively, asserts that the outputs have the same
-/// bits and the statuses are equal, and returns them.
+/// Evaluates `tape` at `inputs` interpreted and natively, asserts that the outputs are the
+/// same ([`same`]) and the statuses are equal, and returns them.
 fn check(tape: &Tape, inputs: &[f64]) -> (Vec<f64>, EvalStatus) {
     assert!(tape.compile_native(), "no native code for\n{tape}");
     let mut ws = tape.workspace();
@@ -40,7 +34,7 @@ fn check(tape: &Tape, inputs: &[f64]) -> (Vec<f64>, EvalStatus) {
     let s1 = tape.eval_interpreted(inputs, &mut interpreted, &mut ws);
     let s2 = tape.eval(inputs, &mut native, &mut ws);
     for (k, (a, b)) in interpreted.iter().zip(&native).enumerate() {
-        assert_eq!(a.to_bits(), b.to_bits(), "output {k} at {inputs:?}: interpreted {a:?}, native {b:?}\n{tape}");
+        assert!(same(*a, *b), "output {k} at {inputs:?}: interpreted {a:?}, native {b:?}\n{tape}");
     }
     assert_eq!(s1, s2, "statuses at {inputs:?}");
     check_tangents(tape, inputs);
@@ -69,13 +63,10 @@ fn check_tangents(tape: &Tape, inputs: &[f64]) {
     let s2 = tape.eval_with_tangents(inputs, &seeds, &mut v2, &mut t2, &mut ws);
     assert_eq!(s1, s2, "tangent statuses at {inputs:?}");
     for k in 0..n {
-        assert_eq!(v1[k].to_bits(), v2[k].to_bits(), "output {k} of the tangent pass at {inputs:?}: {} vs {}", v1[k], v2[k]);
+        assert!(same(v1[k], v2[k]), "output {k} of the tangent pass at {inputs:?}: {} vs {}", v1[k], v2[k]);
         for l in 0..LANES {
             let (a, b) = (t1[k][l], t2[k][l]);
-            // NaN against NaN whatever their sign and payload: Rust leaves those unspecified for
-            // arithmetic results, and the two sides may order a commutative operation's operands
-            // differently (x86 then returns the other operand's NaN).
-            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "tangent {k} lane {l} at {inputs:?}: interpreted {a:?}, native {b:?}\n{tape}");
+            assert!(same(a, b), "tangent {k} lane {l} at {inputs:?}: interpreted {a:?}, native {b:?}\n{tape}");
         }
     }
 }

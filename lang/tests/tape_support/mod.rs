@@ -5,6 +5,7 @@
 use hyb_lang::flat::*;
 use hyb_lang::source::{FileId, Span};
 use hyb_lang::tables::{Table1D, Table2D, TableData};
+use hyb_lang::tape::{compile_outputs, SlotLayout, Tape};
 use std::ops;
 
 pub fn span() -> Span {
@@ -240,4 +241,19 @@ pub fn break_stmt() -> Statement {
 }
 pub fn return_stmt() -> Statement {
     Statement::Return { span: span() }
+}
+
+/// A model with variables `x` (slot 0) and `y` (slot 1).
+pub fn xy() -> (ModelBuilder, VarId, VarId, SlotLayout) {
+    let mut m = ModelBuilder::new();
+    let x = m.var("x");
+    let y = m.var("y");
+    let slots = SlotLayout::new().with_vars(0, [x, y]);
+    (m, x, y, slots)
+}
+
+/// The tape of `exprs` (a test failure if it does not compile).
+pub fn compile(exprs: &[E], slots: &SlotLayout, model: &FlatModel) -> Tape {
+    let exprs: Vec<Expr> = exprs.iter().map(|e| e.0.clone()).collect();
+    compile_outputs(&exprs, slots, model).unwrap_or_else(|e| panic!("compiles: {e}"))
 }
