@@ -184,7 +184,7 @@ pub fn table(rows: &[Row], base: usize) -> (Vec<String>, Vec<Vec<String>>) {
     for h in ["eta_engine %", "eta_hybrid %", "closure %", "v_err max m/s", "run s", "status"] {
         header.push(h.into());
     }
-    let base_fe = |p: &str| rows.get(base).and_then(|r| Some(fe(&r.result.as_ref().ok()?.report, r.regression.as_ref(), p))).flatten();
+    let base_fe = |p: &str| rows.get(base).and_then(|r| fe(&r.result.as_ref().ok()?.report, r.regression.as_ref(), p));
     let f = |x: Option<f64>, d: usize| x.filter(|v| v.is_finite()).map_or(String::new(), |v| format!("{v:.d$}"));
     let mut cells = Vec::new();
     for (i, row) in rows.iter().enumerate() {
