@@ -52,6 +52,9 @@ const COMPARED: &[Case] = &[
     case("examples/events/hysteresis.hyb"),
     case("examples/events/sampled_integrator.hyb"),
     case("examples/functions/geared_function.hyb"),
+    case("examples/functions/horner_trajectory.hyb"),
+    case("examples/functions/piecewise_link.hyb"),
+    case("examples/initial/initial_algorithm.hyb"),
     case("examples/initial/spring_mass_mixed.hyb"),
     case("examples/initial/steady_shaft.hyb"),
     Case { file: "examples/pendulum.hyb", stop: None, k: Some((100.0, "2.3 swings of a pendulum: measured 26")) },
@@ -118,8 +121,13 @@ const COMPARED: &[Case] = &[
 
 /// Models on which IDA stops with an error at the line's settings (FIXME: IDA's side; most fail
 /// its error test in the first steps, `IDA_ERR_FAIL` at t = 0, next to a discontinuity or a
-/// mode switch at the start). Backward Euler must run them to the end.
+/// mode switch at the start; likely cause, not yet checked: IDACalcIC leaves the algebraic
+/// unknowns' derivatives at 0, so the first step's error estimate of an algebraic unknown that
+/// moves, e.g. `u = r time`, shrinks only like h; the two `examples/functions` models fail
+/// later, at a table breakpoint and at a cam switch). Backward Euler must run them to the end.
 const IDA_FAILS: &[&str] = &[
+    "examples/functions/cam_follower.hyb",
+    "examples/functions/tabulated_ratio.hyb",
     "library/Control/Tests/HysteresisDwell.hyb",
     "library/Control/Tests/PIDRamp.hyb",
     "library/Control/Tests/ShiftScheduleRamp.hyb",
