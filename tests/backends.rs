@@ -121,9 +121,10 @@ const COMPARED: &[Case] = &[
 
 /// Models on which IDA stops with an error at the line's settings (FIXME: IDA's side; most fail
 /// its error test in the first steps, `IDA_ERR_FAIL` at t = 0, next to a discontinuity or a
-/// mode switch at the start; likely cause, not yet checked: IDACalcIC leaves the algebraic
-/// unknowns' derivatives at 0, so the first step's error estimate of an algebraic unknown that
-/// moves, e.g. `u = r time`, shrinks only like h; the two `examples/functions` models fail
+/// mode switch at the start. The cause: IDACalcIC leaves the algebraic unknowns' derivatives at
+/// 0, so the first step's error estimate of an algebraic unknown that moves, e.g. `u = r time`,
+/// shrinks only like h; with IDASetSuppressAlg, PIDRamp, IdleFuel and ClutchLaunch run (checked
+/// by hand). The two `examples/functions` models fail
 /// later, at a table breakpoint and at a cam switch). Backward Euler must run them to the end.
 const IDA_FAILS: &[&str] = &[
     "examples/functions/cam_follower.hyb",
