@@ -9,7 +9,7 @@
 //! and the driver's largest speed error. A model that fails is a row with its error.
 
 use crate::cli::RunArgs;
-use crate::report::{Report, Series};
+use crate::report::{Report, SeriesBuilder};
 use hyb_lang::problem::{CompiledProblem, ParameterOverride};
 use hyb_lang::source::SourceMap;
 use std::path::{Path, PathBuf};
@@ -61,8 +61,11 @@ impl Prepared {
     pub fn run(&self, overrides: &[ParameterOverride]) -> Result<Outcome, String> {
         let started = Instant::now();
         let mut problem = self.compile(overrides)?;
-        let integration = crate::simulate::integrate(&mut problem, &self.settings, false)?;
-        let series = Series::from_solution(&mut problem, &integration.solution);
+        let mut series = SeriesBuilder::new(&problem);
+        let mut observe = |problem: &mut CompiledProblem, t: f64, z: &[f64], before_events: bool| series.push(problem, t, z, before_events);
+        // The report is all a comparison reads: of the points, only the first and last are kept.
+        let integration = crate::simulate::integrate_observed(&mut problem, &self.settings, false, Some(self.settings.stop), Some(&mut observe))?;
+        let series = series.finish();
         let report = crate::report::compute(&series, self.cycle.as_ref().map(|c| (c.name.as_str(), c.phases.as_slice())));
         let soc_start = problem.known_values().iter().find(|(n, _)| n == "soc_start").map(|(_, v)| *v);
         Ok(Outcome { report, failure: integration.failure, seconds: started.elapsed().as_secs_f64(), soc_start })

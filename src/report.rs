@@ -89,31 +89,51 @@ pub struct Series {
     pub parameters: BTreeMap<String, f64>,
 }
 
-impl Series {
-    /// The series of the report variables of `problem` over `solution` (every point).
-    pub fn from_solution(problem: &mut hyb_lang::problem::CompiledProblem, solution: &hyb_solver::Solution) -> Series {
-        let names = problem.output_names().to_vec();
-        let wanted: Vec<(usize, &String)> = names.iter().enumerate().filter(|(_, n)| REPORT_VARIABLES.contains(&n.as_str())).collect();
+/// Collects a [`Series`] from the points of a run as they are computed.
+pub struct SeriesBuilder {
+    /// Output index of each column.
+    wanted: Vec<usize>,
+    names: Vec<String>,
+    parameters: BTreeMap<String, f64>,
+    times: Vec<f64>,
+    columns: Vec<Vec<f64>>,
+    out: Vec<f64>,
+}
+
+impl SeriesBuilder {
+    /// For the report variables of `problem` (its top-level parameters among them are read now).
+    pub fn new(problem: &hyb_lang::problem::CompiledProblem) -> SeriesBuilder {
         let mut parameters = BTreeMap::new();
         for (name, value) in problem.known_values() {
             if matches!(name.as_str(), "s_nom" | "eta_driveline" | "soc_start") {
                 parameters.insert(name.clone(), *value);
             }
         }
-        let times = solution.times().to_vec();
-        let mut columns: Vec<Vec<f64>> = vec![Vec::with_capacity(times.len()); wanted.len()];
-        let mut out = vec![0.0; names.len()];
-        for k in 0..times.len() {
-            crate::simulate::restore_discrete_state(problem, &times, k);
-            problem.outputs(times[k], solution.z(k), &mut out);
-            for (c, (i, _)) in columns.iter_mut().zip(&wanted) {
-                c.push(out[*i]);
-            }
-        }
-        let values = wanted.into_iter().zip(columns).filter(|((_, n), _)| !parameters.contains_key(*n)).map(|((_, n), c)| (n.clone(), c)).collect();
-        Series { times, values, parameters }
+        let (wanted, names): (Vec<usize>, Vec<String>) = problem
+            .output_names()
+            .iter()
+            .enumerate()
+            .filter(|(_, n)| REPORT_VARIABLES.contains(&n.as_str()) && !parameters.contains_key(*n))
+            .map(|(i, n)| (i, n.clone()))
+            .unzip();
+        SeriesBuilder { columns: vec![Vec::new(); wanted.len()], wanted, names, parameters, times: Vec::new(), out: vec![0.0; problem.output_names().len()] }
     }
 
+    /// The point `(t, z)` of a running solver (see [`hyb_solver::Observer`]).
+    pub fn push(&mut self, problem: &mut hyb_lang::problem::CompiledProblem, t: f64, z: &[f64], before_events: bool) {
+        problem.outputs_during_run(t, z, before_events, &mut self.out);
+        self.times.push(t);
+        for (c, &i) in self.columns.iter_mut().zip(&self.wanted) {
+            c.push(self.out[i]);
+        }
+    }
+
+    pub fn finish(self) -> Series {
+        Series { times: self.times, values: self.names.into_iter().zip(self.columns).collect(), parameters: self.parameters }
+    }
+}
+
+impl Series {
     fn get(&self, name: &str) -> Option<&[f64]> {
         self.values.get(name).map(Vec::as_slice)
     }

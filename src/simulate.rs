@@ -334,9 +334,29 @@ pub struct Integration {
     pub failure: Option<String>,
 }
 
-/// Integrates `problem` with `settings`; `Err` when the run could not start (a missing backend).
-/// With `progress`, a bar on a terminal shows the simulated time of runs longer than a second.
+/// Integrates `problem` with `settings`, keeping every point; `Err` when the run could not start
+/// (a missing backend). With `progress`, a bar on a terminal shows the simulated time of runs
+/// longer than a second.
 pub fn integrate(problem: &mut CompiledProblem, settings: &RunSettings, progress: bool) -> Result<Integration, String> {
+    integrate_observed(problem, settings, progress, None, None)
+}
+
+/// Sees every point of a run with the compiled problem: `(problem, t, z, before_events)` (see
+/// [`hyb_solver::Observer`]).
+pub type PointObserver<'f> = &'f mut dyn FnMut(&mut CompiledProblem, f64, &[f64], bool);
+
+/// Shows the points of a run of [`CompiledDae`] to a [`PointObserver`].
+struct ObserveCompiled<'f>(PointObserver<'f>);
+
+impl hyb_solver::Observer<CompiledDae<'_>> for ObserveCompiled<'_> {
+    fn observe(&mut self, dae: &mut CompiledDae<'_>, t: f64, z: &[f64], left_limit: bool) {
+        (self.0)(dae.problem, t, z, left_limit)
+    }
+}
+
+/// [`integrate`], keeping only the points a table on `grid` needs (see
+/// [`hyb_solver::Recording::grid`]) and showing all of them to `observer`.
+pub fn integrate_observed(problem: &mut CompiledProblem, settings: &RunSettings, progress: bool, grid: Option<f64>, observer: Option<PointObserver<'_>>) -> Result<Integration, String> {
     let options = Options {
         t_stop: settings.stop,
         rtol: settings.rtol,
@@ -357,14 +377,16 @@ pub fn integrate(problem: &mut CompiledProblem, settings: &RunSettings, progress
     if progress {
         dae.progress = Progress::new(settings.stop);
     }
+    let mut observer = observer.map(ObserveCompiled);
+    let recording = hyb_solver::Recording { grid, observer: observer.as_mut().map(|o| o as &mut dyn hyb_solver::Observer<CompiledDae<'_>>) };
     let outcome = match settings.solver {
-        SolverChoice::Euler => hyb_solver::simulate(&mut dae, &options),
+        SolverChoice::Euler => hyb_solver::simulate_recorded(&mut dae, &options, recording),
         #[cfg(feature = "ida")]
-        SolverChoice::Ida => hyb_solver::ida::simulate_ida(&mut dae, &options),
+        SolverChoice::Ida => hyb_solver::ida::simulate_ida_recorded(&mut dae, &options, recording),
         #[cfg(not(feature = "ida"))]
         SolverChoice::Ida => return Err("the IDA solver is not built in: rebuild with `--features ida`".into()),
         #[cfg(feature = "bdf")]
-        SolverChoice::Bdf => hyb_solver::bdf::simulate_bdf(&mut dae, &options),
+        SolverChoice::Bdf => hyb_solver::bdf::simulate_bdf_recorded(&mut dae, &options, recording),
         #[cfg(not(feature = "bdf"))]
         SolverChoice::Bdf => return Err("the diffsol BDF solver is not built in: rebuild with `--features bdf`".into()),
     };
@@ -437,7 +459,11 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&mut std::fs::File) -> s
 pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path, cycle: Option<&crate::cycles::DriveCycle>) -> Result<RunReport, String> {
     settings.validate()?;
     select_columns(problem.output_names(), settings.vars.as_deref())?;
-    let Integration { solution, failure: error } = integrate(problem, settings, true)?;
+    // The report reads every point as it is computed; the table keeps only what its rows need.
+    let mut series = crate::report::SeriesBuilder::new(problem);
+    let mut observe = |problem: &mut CompiledProblem, t: f64, z: &[f64], before_events: bool| series.push(problem, t, z, before_events);
+    let Integration { solution, failure: error } = integrate_observed(problem, settings, true, settings.interval, Some(&mut observe))?;
+    let series = series.finish();
     let names = problem.output_names().to_vec();
     let columns = select_columns(&names, settings.vars.as_deref())?;
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
@@ -445,7 +471,6 @@ pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path, cy
     let csv_path = out.join(format!("{model}.csv"));
     let summary_path = out.join(format!("{model}.summary.json"));
     let report_path = out.join(format!("{model}.report.csv"));
-    let series = crate::report::Series::from_solution(problem, &solution);
     let report = crate::report::compute(&series, cycle.map(|c| (c.name.as_str(), c.phases.as_slice())));
     drop(series);
 
@@ -474,7 +499,7 @@ pub fn run(problem: &mut CompiledProblem, settings: &RunSettings, out: &Path, cy
         solver: settings.solver,
         options: settings.clone(),
         stats: StatsSummary::from(&solution.stats),
-        points: solution.len(),
+        points: solution.computed(),
         final_time: solution.last().map(|(t, _)| t),
         final_values,
         partial: error.is_some(),

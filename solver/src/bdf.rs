@@ -68,7 +68,7 @@ use crate::linalg::DenseLu;
 use crate::options::{Options, StepControl};
 use crate::problem::{Dims, Direction, EventKind, EventOutcome, FiniteDifferences, HybridProblem};
 use crate::roots::RootFinder;
-use crate::solution::{Solution, Stats};
+use crate::solution::{Recording, Solution, Stats};
 use crate::SolveError;
 use diffsol::error::{DiffsolError, OdeSolverError};
 use diffsol::{
@@ -91,17 +91,26 @@ pub fn simulate_bdf<P: HybridProblem + ?Sized>(
     problem: &mut P,
     options: &Options,
 ) -> Result<Solution, SolveError> {
+    simulate_bdf_recorded(problem, options, Recording::default())
+}
+
+/// [`simulate_bdf`] with what [`Recording`] keeps and observes.
+pub fn simulate_bdf_recorded<P: HybridProblem + ?Sized>(
+    problem: &mut P,
+    options: &Options,
+    recording: Recording<'_, P>,
+) -> Result<Solution, SolveError> {
     let n = problem.dims().len();
     let mut owner = match BdfProblem::new(problem, options) {
         Ok(owner) => owner,
         Err(error) => {
             return Err(SolveError {
                 error,
-                partial: Box::new(Solution::new(n)),
+                partial: Box::new(Solution::new(n, None)),
             })
         }
     };
-    crate::record(n, owner.stepper())
+    crate::record(n, owner.stepper(), recording)
 }
 
 /// Work counted inside the callbacks diffsol calls.
@@ -746,6 +755,11 @@ impl<'s, 'p, P: HybridProblem + ?Sized> BdfStepper<'s, 'p, P> {
     }
 
     /// `z` at the current time (after the handler at an event).
+    /// Calls `f` with the problem being solved (for an observer of the points).
+    pub(crate) fn with_problem(&mut self, f: impl FnOnce(&mut P)) {
+        f(&mut self.eqn.problem.borrow_mut())
+    }
+
     pub fn z(&self) -> &[f64] {
         &self.z
     }

@@ -280,6 +280,11 @@ impl<'p, P: HybridProblem + ?Sized> BackwardEuler<'p, P> {
     }
 
     /// Current time.
+    /// The problem being solved (for an observer of the points).
+    pub(crate) fn problem(&mut self) -> &mut P {
+        self.problem
+    }
+
     pub fn t(&self) -> f64 {
         self.t
     }

@@ -49,7 +49,7 @@ use crate::events::{next_time_event, Instant};
 use crate::options::{Options, StepControl};
 use crate::problem::{Dims, Direction, EventKind, EventOutcome, HybridProblem};
 use crate::roots::RootFinder;
-use crate::solution::{Solution, Stats};
+use crate::solution::{Recording, Solution, Stats};
 use crate::SolveError;
 use faer::MatMut;
 use std::any::Any;
@@ -67,8 +67,17 @@ pub fn simulate_ida<P: HybridProblem + ?Sized>(
     problem: &mut P,
     options: &Options,
 ) -> Result<Solution, SolveError> {
+    simulate_ida_recorded(problem, options, Recording::default())
+}
+
+/// [`simulate_ida`] with what [`Recording`] keeps and observes.
+pub fn simulate_ida_recorded<P: HybridProblem + ?Sized>(
+    problem: &mut P,
+    options: &Options,
+    recording: Recording<'_, P>,
+) -> Result<Solution, SolveError> {
     let n = problem.dims().len();
-    crate::record(n, Ida::new(problem, options))
+    crate::record(n, Ida::new(problem, options), recording)
 }
 
 /// SUNDIALS convention for callbacks: 0 success, > 0 recoverable (IDA
@@ -273,6 +282,11 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
     }
 
     /// Current time.
+    /// The problem being solved (for an observer of the points).
+    pub(crate) fn problem(&mut self) -> &mut P {
+        self.user().problem
+    }
+
     pub fn t(&self) -> f64 {
         self.t
     }

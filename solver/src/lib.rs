@@ -56,7 +56,7 @@ pub use options::{Options, StepControl};
 pub use problem::{
     DaeProblem, Dims, Direction, EventKind, EventOutcome, FiniteDifferences, HybridProblem,
 };
-pub use solution::{EventRecord, Solution, Stats};
+pub use solution::{EventRecord, Observer, Recording, Solution, Stats};
 
 /// Integrates `problem` over `[t_start, t_stop]` with [`BackwardEuler`],
 /// storing every accepted point and, at every event that changes `z` or
@@ -68,13 +68,25 @@ pub fn simulate<P: HybridProblem + ?Sized>(
     problem: &mut P,
     options: &Options,
 ) -> Result<Solution, SolveError> {
+    simulate_recorded(problem, options, Recording::default())
+}
+
+/// [`simulate`], keeping the points `recording` asks for and showing every
+/// point to its observer.
+pub fn simulate_recorded<P: HybridProblem + ?Sized>(
+    problem: &mut P,
+    options: &Options,
+    recording: Recording<'_, P>,
+) -> Result<Solution, SolveError> {
     let n = problem.dims().len();
-    record(n, BackwardEuler::new(problem, options))
+    record(n, BackwardEuler::new(problem, options), recording)
 }
 
 /// What [`record`] needs of a stepper; every backend's stepper has these
 /// as inherent methods (documented there).
 pub(crate) trait Stepper {
+    type Problem: ?Sized;
+    fn with_problem(&mut self, f: impl FnOnce(&mut Self::Problem));
     fn step(&mut self) -> Result<StepOutcome, StepError>;
     fn t(&self) -> f64;
     fn z(&self) -> &[f64];
@@ -88,6 +100,10 @@ pub(crate) trait Stepper {
 macro_rules! impl_stepper {
     ($stepper:ident) => {
         impl<P: HybridProblem + ?Sized> Stepper for $stepper<'_, P> {
+            type Problem = P;
+            fn with_problem(&mut self, f: impl FnOnce(&mut P)) {
+                f($stepper::problem(self))
+            }
             fn step(&mut self) -> Result<StepOutcome, StepError> {
                 $stepper::step(self)
             }
@@ -119,6 +135,10 @@ use ida::Ida;
 impl_stepper!(Ida);
 #[cfg(feature = "bdf")]
 impl<P: HybridProblem + ?Sized> Stepper for bdf::BdfStepper<'_, '_, P> {
+    type Problem = P;
+    fn with_problem(&mut self, f: impl FnOnce(&mut P)) {
+        bdf::BdfStepper::with_problem(self, f)
+    }
     fn step(&mut self) -> Result<StepOutcome, StepError> {
         bdf::BdfStepper::step(self)
     }
@@ -143,21 +163,37 @@ impl<P: HybridProblem + ?Sized> Stepper for bdf::BdfStepper<'_, '_, P> {
 }
 
 /// Runs a freshly created stepper (for `n` unknowns) to the end, storing
-/// the points as described on [`simulate`]. Shared by all backends.
+/// the points as described on [`simulate`] (those `recording` keeps) and
+/// showing each to its observer. Shared by all backends.
 pub(crate) fn record<S: Stepper>(
     n: usize,
     stepper: Result<S, StepError>,
+    recording: Recording<'_, S::Problem>,
 ) -> Result<Solution, SolveError> {
-    let mut solution = Solution::new(n);
-    let fail = |error, partial| SolveError {
-        error,
-        partial: Box::new(partial),
+    let Recording { grid, mut observer } = recording;
+    let mut solution = Solution::new(n, grid);
+    let fail = |error, mut partial: Solution| {
+        partial.finish();
+        SolveError {
+            error,
+            partial: Box::new(partial),
+        }
     };
     let mut stepper = match stepper {
         Ok(stepper) => stepper,
         Err(error) => return Err(fail(error, solution)),
     };
-    solution.push(stepper.t(), stepper.z());
+    // The observer gets the problem from the stepper, so the point is copied out first.
+    let mut point = vec![0.0; n];
+    let mut keep = |stepper: &mut S, solution: &mut Solution, left_limit: bool| {
+        let t = stepper.t();
+        point.copy_from_slice(if left_limit { stepper.left_limit() } else { stepper.z() });
+        if let Some(observer) = observer.as_deref_mut() {
+            stepper.with_problem(|problem| observer.observe(problem, t, &point, left_limit));
+        }
+        solution.offer(t, &point);
+    };
+    keep(&mut stepper, &mut solution, false);
     loop {
         let step = stepper.step();
         solution.stats = *stepper.stats();
@@ -171,15 +207,16 @@ pub(crate) fn record<S: Stepper>(
             // only discrete state changed: a caller reconstructing that
             // state tells them apart by the repeated time.
             if stepper.reinitialized() || stepper.left_limit() != stepper.z() {
-                solution.push(t, stepper.left_limit());
+                keep(&mut stepper, &mut solution, true);
             }
             let events = stepper.events().iter();
             solution
                 .events
                 .extend(events.map(|&kind| EventRecord { t, kind }));
         }
-        solution.push(t, stepper.z());
+        keep(&mut stepper, &mut solution, false);
         if let StepOutcome::StopReached(_) | StepOutcome::Terminated(_) = outcome {
+            solution.finish();
             return Ok(solution);
         }
     }

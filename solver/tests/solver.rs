@@ -649,3 +649,57 @@ fn a_fixed_step_newton_diverges_on_is_solved_by_the_damped_fallback() {
     // extrapolates the jump's rate 20 to y = 4); substeps could not.
     assert!(sol.stats.damped >= 1, "{:?}", sol.stats);
 }
+
+/// `z` at `t` interpolated linearly between the stored points around it, as a result table on
+/// a grid reads a solution (`hybc simulate --interval`): the last point at or before `t`
+/// (after the events there) and the next one.
+fn interpolate(sol: &hyb_solver::Solution, t: f64) -> Vec<f64> {
+    let times = sol.times();
+    let j = times.partition_point(|&x| x <= t).clamp(1, times.len()) - 1;
+    let k = (j + 1).min(times.len() - 1);
+    let a = if times[k] > times[j] { (t - times[j]) / (times[k] - times[j]) } else { 0.0 };
+    sol.z(j).iter().zip(sol.z(k)).map(|(x, y)| x + a * (y - x)).collect()
+}
+
+/// Every point with its time, and whether it was a left limit.
+struct AllPoints(Vec<(f64, Vec<f64>, bool)>);
+
+impl<P: ?Sized> hyb_solver::Observer<P> for AllPoints {
+    fn observe(&mut self, _problem: &mut P, t: f64, z: &[f64], left_limit: bool) {
+        self.0.push((t, z.to_vec(), left_limit));
+    }
+}
+
+/// A recording on a grid keeps only the points that interpolation on the grid reads: the values
+/// there are those of the full solution bit for bit, with events on the grid (a sampled counter,
+/// time events at every grid time) and off it (a bouncing ball's impacts). The observer sees
+/// every point of the full solution, in order, the left limits marked.
+#[test]
+fn grid_recording_keeps_what_the_grid_reads() {
+    let cases: [(&str, Box<dyn Fn() -> Box<dyn HybridProblem>>, Options, f64); 2] = [
+        ("sampled counter", Box::new(|| Box::new(SampledCounter::new(0.1))), fixed(2.0, 0.01), 0.1),
+        ("bouncing ball", Box::new(|| Box::new(BouncingBall::new(0.8, 4))), adaptive(3.0, 1e-6, 1e-8), 0.25),
+    ];
+    for (name, make, options, dt) in cases {
+        let full = simulate(&mut *make(), &options).unwrap();
+        let mut seen = AllPoints(Vec::new());
+        let recording = hyb_solver::Recording { grid: Some(dt), observer: Some(&mut seen) };
+        let thin = hyb_solver::simulate_recorded(&mut *make(), &options, recording).unwrap();
+        let end = full.last().unwrap().0;
+        let grid: Vec<f64> = (0..).map(|k| k as f64 * dt).take_while(|&t| t < end).chain([end]).collect();
+        assert!(thin.len() <= 2 * grid.len() + 1 && thin.len() < full.len() / 2, "{name}: kept {} of {}", thin.len(), full.len());
+        for &t in &grid {
+            let (a, b) = (interpolate(&full, t), interpolate(&thin, t));
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{name} at t = {t}: {a:?} vs {b:?}");
+        }
+        assert_eq!(thin.last(), full.last(), "{name}: the last point");
+        assert_eq!((thin.computed(), full.computed()), (full.len(), full.len()), "{name}");
+        assert_eq!(seen.0.len(), full.len(), "{name}");
+        for (k, (t, z, left)) in seen.0.iter().enumerate() {
+            assert_eq!((*t, z.as_slice()), (full.times()[k], full.z(k)), "{name}: point {k}");
+            // The first of the points at an event time (a stop on one adds a third).
+            let first_of_pair = k > 0 && full.times()[k - 1] != *t && full.times().get(k + 1) == Some(t);
+            assert_eq!(*left, first_of_pair, "{name}: point {k} at {t} is a left limit");
+        }
+    }
+}

@@ -200,6 +200,10 @@ struct DiscreteHistory {
     slots: Vec<Slot>,
     times: Vec<f64>,
     values: Vec<f64>,
+    /// The current values, and time, `z`, `z'`, while [`CompiledProblem::outputs_during_run`]
+    /// uses others.
+    saved: Vec<f64>,
+    saved_point: Vec<f64>,
 }
 
 impl DiscreteHistory {
@@ -1216,6 +1220,34 @@ impl CompiledProblem {
 }
 
 impl CompiledProblem {
+    /// [`outputs`](Self::outputs) at a point seen while the solver runs: the inputs it
+    /// overwrites (time, `z`, `z'`, which the event handler reads from the last residual
+    /// evaluation) are put back after. With `before_events` the outputs see the discrete state
+    /// of just before the events at `t` (the handler has already changed it), as
+    /// [`restore_discrete_state`](Self::restore_discrete_state) gives it to a stored solution.
+    pub fn outputs_during_run(&mut self, t: f64, z: &[f64], before_events: bool, out: &mut [f64]) -> bool {
+        let n = self.len();
+        let history = &mut self.events.history;
+        history.saved_point.clear();
+        history.saved_point.push(self.inputs[TIME_SLOT]);
+        history.saved_point.extend_from_slice(&self.inputs[Z_START..Z_START + 2 * n]);
+        if before_events {
+            history.saved.clear();
+            history.saved.extend(history.slots.iter().map(|s| self.inputs[*s as usize]));
+            history.restore(t, false, &mut self.inputs);
+        }
+        let ok = self.outputs(t, z, out);
+        let history = &mut self.events.history;
+        if before_events {
+            for (s, v) in history.slots.iter().zip(&history.saved) {
+                self.inputs[*s as usize] = *v;
+            }
+        }
+        self.inputs[TIME_SLOT] = history.saved_point[0];
+        self.inputs[Z_START..Z_START + 2 * n].copy_from_slice(&history.saved_point[1..]);
+        ok
+    }
+
     /// Number of zero-crossing functions: one per held relation.
     pub fn n_roots(&self) -> usize {
         self.events.relation_slots.len()
