@@ -92,3 +92,48 @@ def quasi_static(mdot, p_tank, T_tank, T_in=None, T_amb=293.0, h2=8.0, a=0.01, l
 if __name__ == "__main__":
     print("quasi-static, 0.01 kg/s of 400 K air into 2 bar, 293 K:", quasi_static(0.01, 2e5, 293.0, T_in=400.0))
     print("quasi-static, 0.05 kg/s out of 2 bar, 500 K:", quasi_static(-0.05, 2e5, 500.0))
+
+
+def lumped_steady(mdot, p_tank, T_in, T_amb=293.0):
+    """LumpedLine at steady flow: the held air's temperature from the balance of eqs.
+    7.2.4.1.25-28 (heat_loss_steady: the same equations as Tube's), the losses of eqs.
+    7.2.4.1.9-10, 7.2.4.1.22-24 with the density and viscosity of that air at the tank-side
+    pressure. mdot > 0: T_in is the supply's; mdot < 0: the tank's."""
+    out = heat_loss_steady(mdot=abs(mdot), T_in=T_in, T_amb=T_amb)
+    T = out["T"]
+    mu_T = 1.716e-5 * (T / 273.15) ** 1.5 * (273.15 + 110.4) / (T + 110.4)
+    rho = p_tank / (R * T)
+    m_abs = math.sqrt(mdot**2 + 1e-12)
+    Re = m_abs * D / (A * mu_T)
+    assert Re > 4000
+    lam = 0.316 * Re ** -0.25
+    xi = 1.0 if mdot > 0 else 0.5 * (1 - (D / 0.24) ** 2)
+    out.update(dp=(lam * L / D + xi) * mdot * abs(mdot) / (2 * rho * A * A), m_air=rho * A * L,
+               H_b=mdot * 3.5 * R * (T if mdot > 0 else T_in))
+    return out
+
+
+if __name__ == "__main__":
+    print("lumped, 0.01 kg/s of 400 K air into 2 bar:", lumped_steady(0.01, 2e5, 400.0))
+    print("lumped, 0.05 kg/s out of 2 bar, 500 K:", lumped_steady(-0.05, 2e5, 500.0))
+
+
+def motor_through_lumped_line(x=-0.1, w=193.9, p_tank=13.0791e5, T_tank=411.67, D_2=2e-3 - 2e-3 / 1.2):
+    """Tests/LumpedLineSwitch.hyb: the PMC in motor mode at displacement x draws from a tank at a
+    fixed state through LumpedLine; at steady state its intake is the line's air, so the flow
+    m = D_2 x p_a / (R T) w / (2 pi) (eqs. 7.2.2.9-11, p_a = p_tank + dp) and the line's
+    temperature T (lumped_steady at |m|) are solved together by fixed-point iteration."""
+    T, dp = T_tank, 0.0
+    for _ in range(200):
+        m = D_2 * x * (p_tank + dp) / (R * T) * w / (2 * math.pi)
+        out = lumped_steady(m, p_tank, T_tank)
+        converged = abs(out["T"] - T) < 1e-11 and abs(out["dp"] - dp) < 1e-11
+        T, dp = out["T"], out["dp"]
+        if converged:
+            break
+    out.update(m_flow=m)
+    return out
+
+
+if __name__ == "__main__":
+    print("PMC motor at x = -0.1 through the lumped line, 13.08 bar, 411.67 K:", motor_through_lumped_line())
