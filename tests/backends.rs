@@ -104,6 +104,8 @@ const COMPARED: &[Case] = &[
     case("library/Pneumatic/Tests/FilterAndIntercooler.hyb"),
     case("library/Pneumatic/Tests/IsentropicDischarge.hyb"),
     case("library/Pneumatic/Tests/IsochoricCooling.hyb"),
+    case("library/Pneumatic/Tests/LumpedLineSteady.hyb"),
+    case("library/Pneumatic/Tests/LumpedLineSwitch.hyb"),
     case("library/Pneumatic/Tests/PmcCompressor.hyb"),
     case("library/Pneumatic/Tests/PmcMotor.hyb"),
     case("library/Pneumatic/Tests/PolytropicWork.hyb"),
