@@ -57,19 +57,24 @@ fn check_time_derivative(s: &Setup, e: &Expr, t: f64) -> Result<(), String> {
 }
 
 /// Compares `d e / dt` with central differences; every expression used here is defined at the
-/// points tried, so an evaluation error is a failure.
+/// points tried, so an evaluation error is a failure. The differences at `h` and `h/2` give
+/// their own error estimate, added to the tolerance: a random expression such as
+/// `sin((t^3)^3)` at t = 2.5 turns so fast (f''' ~ 1e12) that the difference at `h` is off by
+/// more than 1e-5 relative, while a wrong derivative stays off by far more than the two
+/// differences disagree.
 fn check_time_derivative_with(s: &Setup, symbols: &mut DerivedSymbols, e: &Expr, t: f64) -> Result<(), String> {
     let de = time_derivative(e, &s.model, symbols).map_err(|e| e.to_string())?;
     let symbols = &*symbols;
-    let h = 1e-6;
     let f = |t: f64| eval(e, &env_at(&s.model, symbols, t)).map_err(|e| format!("{e:?}"));
-    let (fp, fm) = (f(t + h)?, f(t - h)?);
-    let fd = (fp - fm) / (2.0 * h);
+    let central = |h: f64| -> Result<f64, String> { Ok((f(t + h)? - f(t - h)?) / (2.0 * h)) };
+    let (coarse, fine) = (central(1e-6)?, central(5e-7)?);
+    // Richardson: the h^2 terms cancel.
+    let fd = (4.0 * fine - coarse) / 3.0;
     let exact = eval(&de, &env_at(&s.model, symbols, t)).map_err(|e| format!("{e:?}"))?;
     if !fd.is_finite() || !exact.is_finite() {
         return Ok(());
     }
-    let tol = 1e-5 * (1.0 + fd.abs());
+    let tol = 1e-5 * (1.0 + fd.abs()) + (fine - coarse).abs();
     if (fd - exact).abs() > tol {
         return Err(format!(
             "d/dt {} = {} gives {exact}, finite differences {fd}",
