@@ -13,7 +13,10 @@
 //! dense `SUNMatrix`/`SUNLinearSolver` pair solves the linear systems,
 //! `IDASetId` marks `x` differential (1) and `y` algebraic (0), and
 //! `IDACalcIC(IDA_YA_YDP_INIT)` makes `(z, z')` consistent at the start and
-//! after every re-initialization (`IDAReInit`). Every internal step is an
+//! after every re-initialization (`IDAReInit`), after which the algebraic
+//! unknowns' derivatives `y'`, which `IDACalcIC` leaves as given, are
+//! computed from the differentiated equations (`AlgebraicSlopes`) and IDA
+//! is restarted from them. Every internal step is an
 //! `IDASolve(IDA_ONE_STEP)` call, with `IDASetStopTime` at the next time
 //! event or `t_stop`, which IDA then hits exactly. State events come from
 //! `IDARootInit`/`IDAGetRootInfo`; event iteration (roots whose sign the
@@ -46,8 +49,9 @@
 use crate::error::{FailureKind, StepError};
 use crate::euler::StepOutcome;
 use crate::events::{next_time_event, Instant};
+use crate::linalg::{LinearSystem, Matrix};
 use crate::options::{Options, StepControl};
-use crate::problem::{Dims, Direction, EventKind, EventOutcome, HybridProblem};
+use crate::problem::{DaeProblem, Dims, Direction, EventKind, EventOutcome, HybridProblem};
 use crate::roots::RootFinder;
 use crate::solution::{Solution, Stats};
 use crate::SolveError;
@@ -96,6 +100,36 @@ struct UserData<'p, P: ?Sized> {
     cause: Option<(FailureKind, usize)>,
     /// A panic caught in a callback, resumed when IDA returns.
     panic: Option<Box<dyn Any + Send>>,
+    /// The time of the last (re-)initialization, where the callbacks
+    /// evaluate the problem one ulp later, at its right limit (see
+    /// [`right_limit`]).
+    restart: f64,
+}
+
+impl<P: ?Sized> UserData<'_, P> {
+    /// The time at which to evaluate the problem for IDA's time `t`.
+    fn time(&self, t: f64) -> f64 {
+        if t == self.restart {
+            right_limit(t)
+        } else {
+            t
+        }
+    }
+}
+
+/// `t⁺`, the next float after `t`. IDA evaluates the problem at the time of
+/// a restart only in `IDACalcIC` and for the root functions' start values,
+/// and what it computes there starts the integration forward: the values
+/// must be those of the right limit. They differ from those at `t` where the
+/// problem is continuous but its derivatives jump, at a breakpoint of a table
+/// of time (a time event): the tape gives a table's slope at an interior
+/// breakpoint from the segment to its left (right for steps that end there),
+/// so `IDACalcIC` at a breakpoint solved the dummy derivatives with the slope
+/// before it, and the first step, with the slope after it, found them off by
+/// the jump at any step size (`IDA_ERR_FAIL` at the 0.4 s breakpoint of
+/// `examples/functions/tabulated_ratio.hyb`). One ulp changes nothing else.
+fn right_limit(t: f64) -> f64 {
+    t.next_up()
 }
 
 /// IDA stepper over a [`HybridProblem`]: the counterpart of
@@ -163,8 +197,10 @@ pub struct Ida<'p, P: HybridProblem + ?Sized> {
     /// zeroes them).
     base: Stats,
     /// Counted on the Rust side: events, root evaluations for event
-    /// iteration.
+    /// iteration, the work of `slopes`.
     own: Stats,
+    /// Computes `y'` after each `IDACalcIC`.
+    slopes: AlgebraicSlopes,
     stats: Stats,
     _problem: PhantomData<&'p mut P>,
 }
@@ -206,6 +242,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             n_roots,
             cause: None,
             panic: None,
+            restart: t,
         })));
         let v = || vec![0.0; n];
         // Null handles until created: `Drop` frees whatever exists if
@@ -239,6 +276,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             instant: Instant::new(),
             base: Stats::default(),
             own: Stats::default(),
+            slopes: AlgebraicSlopes::new(n),
             stats: Stats::default(),
             _problem: PhantomData,
         };
@@ -527,6 +565,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             self.t + (self.options.t_stop - self.options.t_start)
         };
         self.user().cause = None;
+        self.user().restart = self.t;
         // SAFETY: valid IDA memory after `IDAInit`/`IDAReInit`.
         let flag = unsafe { sun::IDACalcIC(self.mem, sun::IDA_YA_YDP_INIT, tout1) };
         self.resume_panic();
@@ -538,6 +577,36 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
         let flag = unsafe { sun::IDAGetConsistentIC(self.mem, self.yy, self.yp) };
         self.check(flag)?;
         self.load_state();
+        self.seed_algebraic_slopes(tout1 - self.t)
+    }
+
+    /// Sets the algebraic unknowns' derivatives `y'` at the consistent point
+    /// in `z`, `zp` ([`AlgebraicSlopes`]; `span` is the time to the next stop)
+    /// and restarts IDA from it: `IDAReInit` keeps every setting and the root
+    /// functions, and IDA's history starts from the vectors given, so its
+    /// first step predicts `y` along its slope. When the slopes cannot be
+    /// computed, IDA keeps `IDACalcIC`'s values (`y' = 0` as given).
+    fn seed_algebraic_slopes(&mut self, span: f64) -> Result<(), StepError> {
+        if self.dims.n_algebraic == 0 {
+            return Ok(());
+        }
+        let mut stats = Stats::default();
+        let problem = &mut *self.user().problem;
+        let t = right_limit(self.t);
+        let seeded = self
+            .slopes
+            .compute(problem, t, span, &self.z, &mut self.zp, &self.options, &mut stats);
+        self.own = sum(&self.own, &stats);
+        if !seeded {
+            return Ok(());
+        }
+        // IDAReInit zeroes IDA's counters, which hold IDACalcIC's work.
+        self.base = sum(&self.base, &self.ida_counters());
+        self.store_state();
+        // SAFETY: valid handles owned by `self`.
+        let flag = unsafe { sun::IDAReInit(self.mem, self.t, self.yy, self.yp) };
+        self.check(flag)?;
+        self.update_stats();
         Ok(())
     }
 
@@ -705,7 +774,8 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
                 vector(self.yp, n),
                 vector(self.weights, n),
             );
-            self.user().problem.residual(self.t, z, zp, res);
+            let user = self.user();
+            user.problem.residual(user.time(self.t), z, zp, res);
             argmax(res.iter().map(|r| r.abs()))
         }
     }
@@ -810,6 +880,133 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
     fn count_instant(&mut self, root: usize) -> Result<(), StepError> {
         let max = self.options.max_event_iterations;
         self.instant.count(self.t, self.h, root, max)
+    }
+}
+
+/// The derivatives `y'` of the algebraic unknowns at a consistent point,
+/// which `IDACalcIC(IDA_YA_YDP_INIT)` does not compute (it solves for `y`
+/// and `x'` and leaves `y'` as given, here 0).
+///
+/// Why IDA needs them: its history starts as `(z, h z')`, so its first step
+/// predicts `y_pred = y₀ + h y'₀` and the local error estimate is about
+/// `‖y₁ − y_pred‖`. With `y'₀ = 0` an algebraic unknown that moves, `u = r t`,
+/// has an estimate `r h` against a tolerance `rtol r h + atol`: the test
+/// cannot pass until `h ≲ atol / (r rtol)`, and IDA gave up (`IDA_ERR_FAIL`
+/// at `t = 0`, `h ≈ 4e-9`) on 24 of the test models, at the start and after
+/// re-initializations at events. Suppressing the algebraic unknowns in the
+/// error test (`IDASetSuppressAlg`, OpenModelica's default in its DAE mode)
+/// also gets past the first step, but changes the error control of every
+/// step of every model; exact slopes change only the start.
+///
+/// How: differentiating `F(t, x, x', y) = 0` along the solution gives
+///
+/// ```text
+///     F_t + F_x x' + F_x' x'' + F_y y' = 0   ⇒   [F_x' | F_y] [x''; y'] = −(F_t + F_x x')
+/// ```
+///
+/// whose matrix is the initialization matrix `IDACalcIC` and
+/// [`Initializer`](crate::init::Initializer) factor, regular for the index-1
+/// systems IDA accepts; it is assembled by [`LinearSystem`] (the problem's
+/// analytic matrix, sparse when it states a pattern). The right-hand side is
+/// the derivative of `F` along `(t, x) + δ (1, x')` with `y`, `x'` held, one
+/// forward difference: forward because the integration goes forward and a
+/// table breakpoint or a time event at `t` leaves `F` smooth only on that
+/// side; `δ = √ε max(|t|, span)`, at most half the time to the next stop, so
+/// it never reaches the next time event. Its `O(δ)` error is far below what
+/// the predictor needs. This is option (a) of issue 4; a second `IDACalcIC`
+/// at `t + δ` and a difference quotient of `y` (option (b)) would cost a
+/// Newton solve instead of one factorization and two residuals. `x''` comes
+/// out of the same solve and is dropped: IDA's history has no place for it.
+struct AlgebraicSlopes {
+    linear: LinearSystem,
+    /// The problem's nominal magnitudes (empty until the first call).
+    nominal: Vec<f64>,
+    res0: Vec<f64>,
+    rhs: Vec<f64>,
+    z_ahead: Vec<f64>,
+    /// `[x'; y]`, its error weights and the increments of a difference Jacobian.
+    u: Vec<f64>,
+    w: Vec<f64>,
+    increment: Vec<f64>,
+}
+
+impl AlgebraicSlopes {
+    fn new(n: usize) -> Self {
+        let v = || vec![0.0; n];
+        Self {
+            linear: LinearSystem::new(n),
+            nominal: Vec::new(),
+            res0: v(),
+            rhs: v(),
+            z_ahead: v(),
+            u: v(),
+            w: v(),
+            increment: v(),
+        }
+    }
+
+    /// Writes `y'` into the algebraic part of `zp` for the consistent point
+    /// `(t, z, zp)` and returns `true`; returns `false` with `zp` unchanged
+    /// when the initialization matrix is singular or a value is not finite.
+    #[allow(clippy::too_many_arguments)]
+    fn compute<P: DaeProblem + ?Sized>(
+        &mut self,
+        problem: &mut P,
+        t: f64,
+        span: f64,
+        z: &[f64],
+        zp: &mut [f64],
+        options: &Options,
+        stats: &mut Stats,
+    ) -> bool {
+        let ns = problem.dims().n_states;
+        if self.nominal.is_empty() {
+            self.nominal = crate::problem::nominal_of(problem);
+        }
+        stats.residual_evals += 1;
+        problem.residual(t, z, zp, &mut self.res0);
+        if self.res0.iter().any(|r| !r.is_finite()) {
+            return false;
+        }
+        self.u[..ns].copy_from_slice(&zp[..ns]);
+        self.u[ns..].copy_from_slice(&z[ns..]);
+        options.weights(&self.u, &self.nominal, &mut self.w);
+        for ((inc, u), w) in self.increment.iter_mut().zip(&self.u).zip(&self.w) {
+            *inc = (f64::EPSILON.sqrt() * u.abs()).max(1.0 / w);
+        }
+        let which = Matrix::Initialization { n_states: ns };
+        if self
+            .linear
+            .setup(problem, which, t, z, zp, &self.res0, &self.increment, stats)
+            .is_err()
+        {
+            return false;
+        }
+        let span = if span > 0.0 { span } else { 1.0 };
+        let t_ahead = t + (f64::EPSILON.sqrt() * t.abs().max(span)).min(0.5 * span);
+        // The step actually taken, exact in floating point.
+        let delta = t_ahead - t;
+        if !(delta > 0.0) {
+            return false;
+        }
+        self.z_ahead.copy_from_slice(z);
+        for (x, xp) in self.z_ahead[..ns].iter_mut().zip(&zp[..ns]) {
+            *x += delta * xp;
+        }
+        stats.residual_evals += 1;
+        problem.residual(t_ahead, &self.z_ahead, zp, &mut self.rhs);
+        for (r, r0) in self.rhs.iter_mut().zip(&self.res0) {
+            *r = -(*r - r0) / delta;
+        }
+        if self.rhs.iter().any(|r| !r.is_finite()) {
+            return false;
+        }
+        self.linear.solve(&mut self.rhs);
+        if self.rhs[ns..].iter().any(|r| !r.is_finite()) {
+            return false;
+        }
+        zp[ns..].copy_from_slice(&self.rhs[ns..]);
+        true
     }
 }
 
@@ -935,7 +1132,13 @@ unsafe fn guard<P: ?Sized>(
 }
 
 /// `IDAResFn`: `F(t, z, z')`. A non-finite value is recoverable (IDA
-/// retries with a smaller step), as for backward Euler.
+/// retries with a smaller step), as for backward Euler. A non-finite
+/// argument is not the model's failure: IDA's iterates are finite sums of
+/// finite corrections unless a linear solve divided by a zero pivot (near a
+/// point where the matrix turns singular, IDA solved with the factors of a
+/// setup that had failed, and `SUNLinSolLastFlag` then reads 0), so it is
+/// reported as a singular matrix in the column of the first infinite
+/// component (the unknown of the zero pivot; the others become NaN from it).
 unsafe extern "C" fn residual<P: HybridProblem + ?Sized>(
     t: f64,
     yy: sun::N_Vector,
@@ -949,7 +1152,11 @@ unsafe extern "C" fn residual<P: HybridProblem + ?Sized>(
         guard::<P>(data, |user| {
             let n = user.n;
             let (z, zp, res) = (vector(yy, n), vector(yp, n), vector(rr, n));
-            user.problem.residual(t, z, zp, res);
+            if let Some(i) = non_finite_iterate(z).or_else(|| non_finite_iterate(zp)) {
+                user.cause = Some((FailureKind::SingularJacobian, i));
+                return RECOVERABLE;
+            }
+            user.problem.residual(user.time(t), z, zp, res);
             match res.iter().position(|r| !r.is_finite()) {
                 Some(i) => {
                     user.cause = Some((FailureKind::NonFiniteResidual, i));
@@ -959,6 +1166,13 @@ unsafe extern "C" fn residual<P: HybridProblem + ?Sized>(
             }
         })
     }
+}
+
+/// The first infinite component of `v`, else the first NaN, else `None`.
+fn non_finite_iterate(v: &[f64]) -> Option<usize> {
+    v.iter()
+        .position(|x| x.is_infinite())
+        .or_else(|| v.iter().position(|x| x.is_nan()))
 }
 
 /// `IDALsJacFn`: the iteration matrix `∂F/∂z + cj ∂F/∂z'` (IDA zeroes it
@@ -983,7 +1197,7 @@ unsafe extern "C" fn jacobian<P: HybridProblem + ?Sized>(
             let n = user.n;
             let (z, zp, entries) = (vector(yy, n), vector(yp, n), dense_entries(jac, n));
             let matrix = MatMut::from_column_major_slice_mut(&mut *entries, n, n);
-            if !user.problem.jacobian(t, z, zp, cj, matrix) {
+            if !user.problem.jacobian(user.time(t), z, zp, cj, matrix) {
                 user.cause = Some((
                     FailureKind::InvalidInput("jacobian() returned false after true"),
                     0,
@@ -1017,7 +1231,7 @@ unsafe extern "C" fn roots<P: HybridProblem + ?Sized>(
             let n = user.n;
             let (z, zp) = (vector(yy, n), vector(yp, n));
             let g = std::slice::from_raw_parts_mut(gout, user.n_roots);
-            user.problem.roots(t, z, zp, g);
+            user.problem.roots(user.time(t), z, zp, g);
             match g.iter().position(|g| !g.is_finite()) {
                 Some(i) => {
                     user.cause = Some((FailureKind::NonFiniteRootFunction, i));

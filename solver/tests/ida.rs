@@ -14,7 +14,8 @@ higher_order_backend_tests!(simulate_ida, "IDA", 1);
 
 use common::{BlowUp, LosesEquation, NoSolution};
 use hyb_solver::ida::{simulate_ida, Ida};
-use hyb_solver::{DaeProblem, Dims, StepControl, StepOutcome};
+use faer::MatMut;
+use hyb_solver::{DaeProblem, Dims, EventOutcome, StepControl, StepOutcome};
 
 #[test]
 fn decay_order_is_above_one() {
@@ -184,4 +185,117 @@ fn stepper_can_move_to_another_thread() {
         .unwrap()
     });
     assert_eq!(t, 1.0);
+}
+
+/// An algebraic unknown that moves from the start while the state starts at
+/// rest, `z = [x, y]`: `y = r t` drives the lag `x' = y − x`, `x(0) = 0` (the
+/// filter of a PID on a ramp error, `library/Control/Tests/PIDRamp.hyb`), so
+/// `x'(0) = 0` and `y' = r`. At the time event `t_switch` the rate jumps from
+/// `rates[0]` to `rates[1]` and the handler asks for a re-initialization (`y`
+/// jumps, `x` is continuous). Closed form: `x = r0 (t − 1 + e^{−t})` before
+/// the switch, `x = r1 (t − 1) + (x(ts) − r1 (ts − 1)) e^{−(t − ts)}` after
+/// it. Analytic Jacobian.
+struct RampLag {
+    rates: [f64; 2],
+    t_switch: f64,
+    /// Index into `rates`: 0 before the switch, 1 from it.
+    phase: usize,
+}
+
+impl RampLag {
+    fn rate(&self) -> f64 {
+        self.rates[self.phase]
+    }
+
+    /// The closed form `[x, y]` at `t` (after the switch from `t_switch` on).
+    fn exact(&self, t: f64) -> [f64; 2] {
+        let [r0, r1] = self.rates;
+        let ts = self.t_switch;
+        if t < ts {
+            [r0 * (t - 1.0 + (-t).exp()), r0 * t]
+        } else {
+            let x_switch = r0 * (ts - 1.0 + (-ts).exp());
+            let x = r1 * (t - 1.0) + (x_switch - r1 * (ts - 1.0)) * (ts - t).exp();
+            [x, r1 * t]
+        }
+    }
+}
+
+impl DaeProblem for RampLag {
+    fn dims(&self) -> Dims {
+        Dims {
+            n_states: 1,
+            n_algebraic: 1,
+            n_roots: 0,
+        }
+    }
+    fn initial_values(&mut self, _t: f64, _z: &mut [f64], _zp: &mut [f64]) {}
+    fn residual(&mut self, t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        res[0] = zp[0] - (z[1] - z[0]);
+        res[1] = z[1] - self.rate() * t;
+    }
+    fn jacobian(&mut self, _t: f64, _z: &[f64], _zp: &[f64], cj: f64, mut jac: MatMut<'_, f64>) -> bool {
+        jac[(0, 0)] = cj + 1.0;
+        jac[(0, 1)] = -1.0;
+        jac[(1, 1)] = 1.0;
+        true
+    }
+}
+
+impl HybridProblem for RampLag {
+    fn next_time_event(&self, t: f64) -> Option<f64> {
+        (t < self.t_switch).then_some(self.t_switch)
+    }
+    fn handle_event(&mut self, _t: f64, event: EventKind, _z: &mut [f64]) -> EventOutcome {
+        if event != EventKind::Time {
+            return EventOutcome::Continue;
+        }
+        self.phase = 1;
+        EventOutcome::Reinitialize
+    }
+}
+
+#[test]
+fn moving_algebraic_unknown_starts_and_restarts_on_its_slope() {
+    // Before IDA was given y' (left at 0 by IDACalcIC) this failed at t = 0 with IDA_ERR_FAIL
+    // (checked by disabling the slopes): with x'(0) = 0 IDA's first step is 1e-3 of the
+    // interval, the estimate of y is |y'| h against rtol |y| + atol, and ten failures shrink h
+    // only to 1.9e-9 (measured), far above the atol / |y'| ~ 3e-12 it needs.
+    let mut p = RampLag {
+        rates: [3.0, -2.0],
+        t_switch: 0.5,
+        phase: 0,
+    };
+    let reference = RampLag { ..p };
+    let mut stepper = Ida::new(&mut p, &adaptive(1.0, 1e-9, 1e-11)).unwrap();
+    // y'(0) = r0 = 3, from one forward difference of step √ε: measured exact (F is linear in t
+    // and x); the bound 1e-6 is that difference's error on a curved F.
+    let slope_at_start = stepper.zp()[1];
+    assert!((slope_at_start - 3.0).abs() < 1e-6, "y'(0) = {slope_at_start}");
+    let mut slope_after_switch = f64::NAN;
+    let mut worst = 0.0f64;
+    loop {
+        let outcome = stepper.step().unwrap();
+        let (t, z) = (stepper.t(), stepper.z());
+        let exact = reference.exact(t);
+        worst = worst.max((z[0] - exact[0]).abs()).max((z[1] - exact[1]).abs());
+        match outcome {
+            StepOutcome::TimeEvent(_) => {
+                assert!(stepper.reinitialized());
+                slope_after_switch = stepper.zp()[1];
+            }
+            StepOutcome::StopReached(_) => break,
+            _ => {}
+        }
+    }
+    eprintln!(
+        "ramp lag: y'(0) = {slope_at_start}, y'(0.5+) = {slope_after_switch} (exact -2), \
+         worst error {worst:e}, {} steps",
+        stepper.stats().steps
+    );
+    // After the re-initialization at t = 0.5: y' = r1 = -2. Measured exact, bound as above.
+    assert!((slope_after_switch + 2.0).abs() < 1e-6, "y'(0.5+) = {slope_after_switch}");
+    // x and y against the closed form at every step: measured 7.5e-10, bound 1e-7 (100 rtol).
+    assert!(worst < 1e-7, "worst error {worst}");
+    assert_eq!(stepper.t(), 1.0);
 }
