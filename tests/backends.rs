@@ -13,8 +13,9 @@
 //! and, the method being first order, the global error too (`solver/tests/solver.rs` measures
 //! that proportionality on closed forms); IDA's error, `O(rtol)` at its higher orders, is far
 //! below. `K = 10` (`DEFAULT_K`): the measured ratio `|euler − ida| / (√rtol · scale)` was at
-//! most 5.8 over the models without a stated `K` (an event time, `t_ready` of
-//! CVTTrackingAcceleration), below 1.6 on all others; oscillating mechanisms state their own
+//! most 6.7 over the models without a stated `K` (event times: `t_ready` of
+//! CVTTrackingDeceleration 6.7 and CVTTrackingAcceleration 5.8, `t_close` of HSFSmoothCoupling
+//! 5.6), below 1.6 on all others; oscillating mechanisms state their own
 //! (backward Euler's numerical damping grows with the number of radians swung). `floor` is the absolute
 //! tolerance of an expectation of 0 (an energy balance, the heat of an ideal clutch closing): such
 //! a variable is zero in exact arithmetic, its value is the integrator's error itself, and its
@@ -54,6 +55,7 @@ const COMPARED: &[Case] = &[
     case("examples/functions/geared_function.hyb"),
     case("examples/functions/horner_trajectory.hyb"),
     case("examples/functions/piecewise_link.hyb"),
+    case("examples/functions/tabulated_ratio.hyb"),
     case("examples/initial/initial_algorithm.hyb"),
     case("examples/initial/spring_mass_mixed.hyb"),
     case("examples/initial/steady_shaft.hyb"),
@@ -64,10 +66,13 @@ const COMPARED: &[Case] = &[
     // 1 s of the 3: 230 000 backward Euler steps instead of 680 000.
     Case { file: "examples/testset/car_axis.hyb", stop: Some(1.0), k: Some((100.0, "the axle oscillates at ~100 rad/s: measured 25 over the first second")) },
     case("library/Control/Tests/FirstOrderStep.hyb"),
+    case("library/Control/Tests/HysteresisDwell.hyb"),
     case("library/Control/Tests/ModeDwellHold.hyb"),
     case("library/Control/Tests/PIAntiWindup.hyb"),
+    case("library/Control/Tests/PIDRamp.hyb"),
     case("library/Control/Tests/PIStep.hyb"),
     case("library/Control/Tests/RateLimiterRamp.hyb"),
+    case("library/Control/Tests/ShiftScheduleRamp.hyb"),
     case("library/Electrical/Tests/BatteryCharge.hyb"),
     case("library/Electrical/Tests/BatteryDischarge.hyb"),
     case("library/Electrical/Tests/BatteryPowerLimits.hyb"),
@@ -76,7 +81,11 @@ const COMPARED: &[Case] = &[
     case("library/Electrical/Tests/MotorOnBattery.hyb"),
     case("library/Engine/Tests/CutoffDeceleration.hyb"),
     case("library/Engine/Tests/FullLoadAcceleration.hyb"),
+    case("library/Engine/Tests/IdleFuel.hyb"),
+    case("library/Engine/Tests/MapPointFuel.hyb"),
+    case("library/Engine/Tests/PedalPositions.hyb"),
     case("library/Engine/Tests/StartStop.hyb"),
+    case("library/Engine/Tests/SteadyCruise.hyb"),
     case("library/Fluid/Tests/AirProperties.hyb"),
     case("library/Hydraulic/Tests/AccumulatorHeat.hyb"),
     case("library/Hydraulic/Tests/AccumulatorSOC.hyb"),
@@ -84,83 +93,83 @@ const COMPARED: &[Case] = &[
     case("library/Hydraulic/Tests/AdiabaticCompressionFoam.hyb"),
     case("library/Hydraulic/Tests/BWRGrid.hyb"),
     case("library/Hydraulic/Tests/BWRLowDensityLimit.hyb"),
+    case("library/Hydraulic/Tests/HydraulicCircuit.hyb"),
     case("library/Hydraulic/Tests/LinePressureDrop.hyb"),
     case("library/Hydraulic/Tests/MotorPumpLosses.hyb"),
     case("library/Hydraulic/Tests/OilVolumeCompression.hyb"),
     case("library/Mechanics/Tests/CVTTorque.hyb"),
     case("library/Mechanics/Tests/CVTTrackingAcceleration.hyb"),
     case("library/Mechanics/Tests/CVTTrackingOpenClutch.hyb"),
+    case("library/Mechanics/Tests/CVTTrackingDeceleration.hyb"),
+    case("library/Mechanics/Tests/ClutchEngagementTwoInertias.hyb"),
+    case("library/Mechanics/Tests/ClutchGearShift.hyb"),
+    case("library/Mechanics/Tests/ClutchLaunch.hyb"),
+    case("library/Mechanics/Tests/ClutchStickSlip.hyb"),
     case("library/Mechanics/Tests/FlywheelSpinDown.hyb"),
     case("library/Mechanics/Tests/GearEfficiency.hyb"),
     case("library/Mechanics/Tests/GearPowerReversal.hyb"),
     case("library/Mechanics/Tests/GearboxShift.hyb"),
     case("library/Mechanics/Tests/HSFClutchCoupling.hyb"),
     case("library/Mechanics/Tests/HSFReferredInertia.hyb"),
+    case("library/Mechanics/Tests/HSFSmoothCoupling.hyb"),
     case("library/Mechanics/Tests/LosslessFlywheelTransfer.hyb"),
     case("library/Pneumatic/Tests/AdiabaticCharging.hyb"),
+    case("library/Pneumatic/Tests/BackPressureDischarge.hyb"),
     case("library/Pneumatic/Tests/ChargingQuasiStatic.hyb"),
     case("library/Pneumatic/Tests/ChargingThroughLine.hyb"),
     case("library/Pneumatic/Tests/ExergyOfCharge.hyb"),
     case("library/Pneumatic/Tests/FilterAndIntercooler.hyb"),
+    case("library/Pneumatic/Tests/InsulatedTankCharging.hyb"),
     case("library/Pneumatic/Tests/IsentropicDischarge.hyb"),
     case("library/Pneumatic/Tests/IsochoricCooling.hyb"),
+    case("library/Pneumatic/Tests/PmcAdiabaticEnergy.hyb"),
     case("library/Pneumatic/Tests/PmcCompressor.hyb"),
     case("library/Pneumatic/Tests/PmcMotor.hyb"),
     case("library/Pneumatic/Tests/PolytropicWork.hyb"),
     case("library/Pneumatic/Tests/QuasiStaticLineLosses.hyb"),
+    case("library/Pneumatic/Tests/RecuperatedTankSteadyState.hyb"),
     case("library/Pneumatic/Tests/SimpleTankCooling.hyb"),
+    case("library/Pneumatic/Tests/TubeHeatLoss.hyb"),
+    case("library/Pneumatic/Tests/TubeLosses.hyb"),
     case("library/Thermal/Tests/NewtonCooling.hyb"),
     case("library/Thermal/Tests/NusseltCorrelations.hyb"),
     case("library/Thermal/Tests/PrescribedBoundaries.hyb"),
     case("library/Thermal/Tests/RadiationExchange.hyb"),
+    case("library/Vehicle/Tests/BaseVehicleTrapezoid.hyb"),
     case("library/Vehicle/Tests/BrakeSplit.hyb"),
     case("library/Vehicle/Tests/CoastDown.hyb"),
+    case("library/Vehicle/Tests/DriverTrapezoid.hyb"),
     case("library/Vehicle/Tests/GradeUphill.hyb"),
+    case("library/Vehicle/Tests/ReflectedInertia.hyb"),
     case("tests/sim/cycle_distance.hyb"),
 ];
 
-/// Models on which IDA stops with an error at the line's settings (FIXME: IDA's side; most fail
-/// its error test in the first steps, `IDA_ERR_FAIL` at t = 0, next to a discontinuity or a
-/// mode switch at the start. The cause: IDACalcIC leaves the algebraic unknowns' derivatives at
-/// 0, so the first step's error estimate of an algebraic unknown that moves, e.g. `u = r time`,
-/// shrinks only like h; with IDASetSuppressAlg, PIDRamp, IdleFuel and ClutchLaunch run (checked
-/// by hand). The two `examples/functions` models fail
-/// later, at a table breakpoint and at a cam switch). Backward Euler must run them to the end.
+/// Models on which IDA stops with an error at the line's settings (FIXME: IDA's side). Each runs
+/// to the end with `IDASetSuppressAlg` (checked by hand): the failing error test is that of an
+/// algebraic unknown.
+/// - `cam_follower`: `IDA_ERR_FAIL` at t = 1 at `der(der(y))`: the `if` in the function `cam` is no
+///   event (relations inside functions are not), so the acceleration jumps from w^2 to 0 inside a
+///   step, which no step size makes pass an error test on it.
+/// - `MotorTorqueLimits`: `IDA_ERR_FAIL` at t = 0 at `emg.P_loss`: `P_el = max(P_mech, 0) / eta +
+///   min(P_mech, 0) eta` starts at its kink (`P_mech = tau w = 0` at w = 0; no events for `max` and
+///   `min` yet); likely cause, not checked further: the slopes `y'` there take the derivative of
+///   whichever branch the Jacobian picks at 0, not the branch the solution follows.
+/// - `IsothermalCompression`: `IDA_ERR_FAIL` at t = 0 at `acc.Q_gas_oil = k_b A_b (T_gas − T_oil)`,
+///   `k_b A_b` ~ 1e6 W/K: the temperatures' error within their tolerance (1e-8 of 300 K) is a
+///   million-fold larger in the heat flow, which is tested against its own (nominal 1 W; likely
+///   cause, not checked further).
+/// Backward Euler must run them to the end.
 const IDA_FAILS: &[&str] = &[
     "examples/functions/cam_follower.hyb",
-    "examples/functions/tabulated_ratio.hyb",
-    "library/Control/Tests/HysteresisDwell.hyb",
-    "library/Control/Tests/PIDRamp.hyb",
-    "library/Control/Tests/ShiftScheduleRamp.hyb",
     "library/Electrical/Tests/MotorTorqueLimits.hyb",
-    "library/Engine/Tests/IdleFuel.hyb",
-    "library/Engine/Tests/MapPointFuel.hyb",
-    "library/Engine/Tests/PedalPositions.hyb",
-    "library/Engine/Tests/SteadyCruise.hyb",
-    "library/Hydraulic/Tests/HybridDischarge.hyb",
-    "library/Hydraulic/Tests/HydraulicCircuit.hyb",
     "library/Hydraulic/Tests/IsothermalCompression.hyb",
-    "library/Mechanics/Tests/ClutchEngagementTwoInertias.hyb",
-    "library/Mechanics/Tests/ClutchGearShift.hyb",
-    "library/Mechanics/Tests/ClutchLaunch.hyb",
-    "library/Mechanics/Tests/ClutchStickSlip.hyb",
-    "library/Pneumatic/Tests/BackPressureDischarge.hyb",
-    "library/Pneumatic/Tests/InsulatedTankCharging.hyb",
-    "library/Pneumatic/Tests/PmcAdiabaticEnergy.hyb",
-    "library/Pneumatic/Tests/RecuperatedTankSteadyState.hyb",
-    "library/Pneumatic/Tests/TubeHeatLoss.hyb",
-    "library/Pneumatic/Tests/TubeLosses.hyb",
-    "library/Vehicle/Tests/BaseVehicleTrapezoid.hyb",
-    "library/Vehicle/Tests/DriverTrapezoid.hyb",
-    "library/Vehicle/Tests/ReflectedInertia.hyb",
 ];
 
 /// Models IDA runs but that are not compared, and why.
 const EXCLUDED: &[(&str, &str)] = &[
     ("library/Vehicle/Tests/DriverUDDS.hyb", "1369 s of the UDDS with a 10 ms sample clock: minutes per run with error control"),
-    ("library/Mechanics/Tests/CVTRatioRamp.hyb", "IDA rejects 837 207 of 837 230 steps (33 s); backward Euler's ch_balance at rtol 1e-6 is 272 J (the expectation allows 30 J at the line's fixed step)"),
-    ("library/Mechanics/Tests/CVTTrackingDeceleration.hyb", "IDA never sees ready_to_couple (t_ready stays -1; expected 0.4338, backward Euler 0.4405)"),
-    ("library/Mechanics/Tests/HSFSmoothCoupling.hyb", "IDA closes the clutch at t = 0.852 (expected 0.4279, backward Euler 0.4334)"),
+    ("library/Hydraulic/Tests/HybridDischarge.hyb", "IDA crawls: 2 447 391 steps and 2 447 009 error-test failures, 105 s (backward Euler: 11 862 steps, 0.1 s); it agrees, at 0.87 of the bound (measured)"),
+    ("library/Mechanics/Tests/CVTRatioRamp.hyb", "backward Euler is the inaccurate one: at rtol 1e-6 its ch_balance and dis_balance are 272 J and 227 J, IDA's 0.50 J and 0.71 J (measured; the expectation allows 30 J at the line's fixed step)"),
 ];
 
 /// The final values of `vars` and their largest magnitudes over the run.
@@ -253,6 +262,8 @@ fn compare(case: &Case) -> Result<String, String> {
     }
     let k = case.k.map_or(DEFAULT_K, |(k, _)| k);
     let mut worst = 0.0f64;
+    // The measured ratio |euler − ida| / (√rtol · scale) that K bounds.
+    let mut ratio = 0.0f64;
     let mut bad = Vec::new();
     for (i, (var, floor)) in vars.iter().enumerate() {
         let scale = euler.max_abs[i].max(ida.max_abs[i]);
@@ -261,12 +272,15 @@ fn compare(case: &Case) -> Result<String, String> {
         if bound > 0.0 {
             worst = worst.max(diff / bound);
         }
+        if scale > 0.0 && *floor == 0.0 {
+            ratio = ratio.max(diff / (spec.run.rtol.sqrt() * scale));
+        }
         if diff.is_nan() || diff > bound {
             bad.push(format!("{var}: euler {} ida {} differ by {diff:.3e} > {bound:.3e} (scale {scale:.3e})", euler.last[i], ida.last[i]));
         }
     }
     if bad.is_empty() {
-        Ok(format!("{}: {} variables, worst {:.2} of the bound", case.file, vars.len(), worst))
+        Ok(format!("{}: {} variables, worst {:.2} of the bound, ratio {:.2}", case.file, vars.len(), worst, ratio))
     } else {
         Err(format!("{}:\n    {}", case.file, bad.join("\n    ")))
     }
@@ -348,3 +362,5 @@ fn every_test_model_is_compared_or_excluded_by_name() {
         assert!(Path::new(file).is_file() && !why.is_empty(), "{file}");
     }
 }
+
+

@@ -16,11 +16,15 @@
 //! after every re-initialization (`IDAReInit`), after which the algebraic
 //! unknowns' derivatives `y'`, which `IDACalcIC` leaves as given, are
 //! computed from the differentiated equations (`AlgebraicSlopes`) and IDA
-//! is restarted from them. Every internal step is an
+//! is restarted from them. The problem is evaluated at the right limit of a
+//! restart time (`right_limit`); when `IDACalcIC` fails, backward Euler's
+//! initializer (damped Newton, then homotopy) solves from the same values.
+//! Every internal step is an
 //! `IDASolve(IDA_ONE_STEP)` call, with `IDASetStopTime` at the next time
 //! event or `t_stop`, which IDA then hits exactly. State events come from
 //! `IDARootInit`/`IDAGetRootInfo`; event iteration (roots whose sign the
-//! handler changed) and the chattering limit work as in backward Euler.
+//! handler changed) and the chattering limit work as in backward Euler, and
+//! IDA is restarted where such a change left its own signs stale.
 //!
 //! Options: `rtol` and `atol` times the nominal magnitudes go to `IDASVtolerances` (IDA's weights are those
 //! of [`Options`]), `h_init` to `IDASetInitStep`, `h_max` to
@@ -49,6 +53,7 @@
 use crate::error::{FailureKind, StepError};
 use crate::euler::StepOutcome;
 use crate::events::{next_time_event, Instant};
+use crate::init::Initializer;
 use crate::linalg::{LinearSystem, Matrix};
 use crate::options::{Options, StepControl};
 use crate::problem::{DaeProblem, Dims, Direction, EventKind, EventOutcome, HybridProblem};
@@ -201,6 +206,8 @@ pub struct Ida<'p, P: HybridProblem + ?Sized> {
     own: Stats,
     /// Computes `y'` after each `IDACalcIC`.
     slopes: AlgebraicSlopes,
+    /// Backward Euler's consistent initialization, for when `IDACalcIC` fails.
+    initializer: Initializer,
     stats: Stats,
     _problem: PhantomData<&'p mut P>,
 }
@@ -277,6 +284,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             base: Stats::default(),
             own: Stats::default(),
             slopes: AlgebraicSlopes::new(n),
+            initializer: Initializer::new(n),
             stats: Stats::default(),
             _problem: PhantomData,
         };
@@ -571,24 +579,42 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
         self.resume_panic();
         self.update_stats();
         if flag < 0 {
-            return Err(self.initialization_failure(flag));
+            // IDACalcIC's Newton iteration, a line search on the plain step, gives up where the
+            // damped Newton and homotopy of backward Euler's initializer converge (the
+            // hydraulic hybrid's `hpl.v`, IDA_CONV_FAIL): that one, from the same values (`z`,
+            // `zp` still hold them), then IDA restarted there. Its error if it fails too.
+            let error = self.initialization_failure(flag);
+            let mut stats = Stats::default();
+            let problem = &mut *self.user().problem;
+            let solved = self.initializer.solve(problem, right_limit(self.t), &mut self.z, &mut self.zp, &self.options, &mut stats);
+            self.own = sum(&self.own, &stats);
+            if solved.is_err() {
+                return Err(error);
+            }
+            self.seed_algebraic_slopes(tout1 - self.t);
+            return self.restart_here();
         }
         // SAFETY: valid handles; IDA writes both vectors.
         let flag = unsafe { sun::IDAGetConsistentIC(self.mem, self.yy, self.yp) };
         self.check(flag)?;
         self.load_state();
-        self.seed_algebraic_slopes(tout1 - self.t)
+        if self.seed_algebraic_slopes(tout1 - self.t) {
+            self.restart_here()?;
+        }
+        Ok(())
     }
 
     /// Sets the algebraic unknowns' derivatives `y'` at the consistent point
     /// in `z`, `zp` ([`AlgebraicSlopes`]; `span` is the time to the next stop)
-    /// and restarts IDA from it: `IDAReInit` keeps every setting and the root
-    /// functions, and IDA's history starts from the vectors given, so its
-    /// first step predicts `y` along its slope. When the slopes cannot be
-    /// computed, IDA keeps `IDACalcIC`'s values (`y' = 0` as given).
-    fn seed_algebraic_slopes(&mut self, span: f64) -> Result<(), StepError> {
+    /// and returns whether it did; the caller restarts IDA from them
+    /// ([`restart_here`](Self::restart_here): `IDAReInit` keeps every setting
+    /// and the root functions, and IDA's history starts from the vectors
+    /// given, so its first step predicts `y` along its slope). When the
+    /// slopes cannot be computed, `zp` keeps the values given (`y' = 0` from
+    /// the start values, IDA's interpolated `y'` after an event).
+    fn seed_algebraic_slopes(&mut self, span: f64) -> bool {
         if self.dims.n_algebraic == 0 {
-            return Ok(());
+            return false;
         }
         let mut stats = Stats::default();
         let problem = &mut *self.user().problem;
@@ -597,10 +623,13 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             .slopes
             .compute(problem, t, span, &self.z, &mut self.zp, &self.options, &mut stats);
         self.own = sum(&self.own, &stats);
-        if !seeded {
-            return Ok(());
-        }
-        // IDAReInit zeroes IDA's counters, which hold IDACalcIC's work.
+        seeded
+    }
+
+    /// `IDAReInit` at the current `(t, z, z')` as they stand: IDA's history
+    /// starts from them and it takes the root functions' signs there as its
+    /// reference. Its counters (IDACalcIC's work among them) go to `base`.
+    fn restart_here(&mut self) -> Result<(), StepError> {
         self.base = sum(&self.base, &self.ida_counters());
         self.store_state();
         // SAFETY: valid handles owned by `self`.
@@ -829,6 +858,15 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
         self.root_signs(false)?;
         self.roots.crossed_to(&self.fired);
         let mut from = 0;
+        // Whether root functions changed sign since IDA's report without IDA being restarted:
+        // IDA still holds the signs it saw on its interpolant. This happens when a root IDA
+        // reported is back on its old side at the event point and the handler changed
+        // nothing: IDA locates a crossing on its interpolant, whose algebraic values are off
+        // the consistent ones (which the handler computes) by about the tolerance, and a root
+        // function of them (`|T_lock_step| − T_tol` in `CVTTrackingAcceleration`) can be on
+        // either side there. Not restarted, IDA took the crossing as done and never reported
+        // the real one 2e-8 s later (`ready_to_couple` never fired); restarted, it does.
+        let mut signs_unknown_to_ida = false;
         loop {
             let mut outcome = EventOutcome::Continue;
             for k in from..self.fired.len() {
@@ -845,14 +883,19 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
                 }
                 EventOutcome::Reinitialize => {
                     self.reinitialized = true;
-                    self.reinitialize()?
+                    self.reinitialize()?;
+                    signs_unknown_to_ida = false;
                 }
                 EventOutcome::Continue => {}
             }
             from = self.fired.len();
             if self.root_signs(true)? == 0 {
+                if signs_unknown_to_ida {
+                    self.restart_here()?;
+                }
                 return Ok(false);
             }
+            signs_unknown_to_ida = true;
             if let EventKind::Root { index, .. } = self.fired[from] {
                 self.count_instant(index)?;
             }
