@@ -579,10 +579,11 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
         self.resume_panic();
         self.update_stats();
         if flag < 0 {
-            // IDACalcIC's Newton iteration, a line search on the plain step, gives up where the
-            // damped Newton and homotopy of backward Euler's initializer converge (the
-            // hydraulic hybrid's `hpl.v`, IDA_CONV_FAIL): that one, from the same values (`z`,
-            // `zp` still hold them), then IDA restarted there. Its error if it fails too.
+            // IDACalcIC's Newton iteration with its line search gives up where the damped
+            // Newton and homotopy of backward Euler's initializer converge (`hpl.v` of
+            // HybridDischarge, IDA_CONV_FAIL; a NaN at `motor.T_stage_end` of
+            // PmcAdiabaticEnergy): that one, from the same values (`z`, `zp` still hold them),
+            // then IDA restarted there. IDACalcIC's error if it fails too.
             let error = self.initialization_failure(flag);
             let mut stats = Stats::default();
             let problem = &mut *self.user().problem;
@@ -934,7 +935,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
 /// predicts `y_pred = y₀ + h y'₀` and the local error estimate is about
 /// `‖y₁ − y_pred‖`. With `y'₀ = 0` an algebraic unknown that moves, `u = r t`,
 /// has an estimate `r h` against a tolerance `rtol r h + atol`: the test
-/// cannot pass until `h ≲ atol / (r rtol)`, and IDA gave up (`IDA_ERR_FAIL`
+/// cannot pass until `h ≲ atol / r`, and IDA gave up (`IDA_ERR_FAIL`
 /// at `t = 0`, `h ≈ 4e-9`) on 24 of the test models, at the start and after
 /// re-initializations at events. Suppressing the algebraic unknowns in the
 /// error test (`IDASetSuppressAlg`, OpenModelica's default in its DAE mode)
@@ -1177,11 +1178,12 @@ unsafe fn guard<P: ?Sized>(
 /// `IDAResFn`: `F(t, z, z')`. A non-finite value is recoverable (IDA
 /// retries with a smaller step), as for backward Euler. A non-finite
 /// argument is not the model's failure: IDA's iterates are finite sums of
-/// finite corrections unless a linear solve divided by a zero pivot (near a
-/// point where the matrix turns singular, IDA solved with the factors of a
-/// setup that had failed, and `SUNLinSolLastFlag` then reads 0), so it is
+/// finite corrections unless a linear solve divided by a zero pivot. So it is
 /// reported as a singular matrix in the column of the first infinite
 /// component (the unknown of the zero pivot; the others become NaN from it).
+/// Seen where the matrix turns singular (`LosesEquation` in the tests): after
+/// setups that failed on the zero column, an iterate came back `[NaN, −inf]`
+/// with `SUNLinSolLastFlag` reading 0, and IDA ended with `IDA_REP_RES_ERR`.
 unsafe extern "C" fn residual<P: HybridProblem + ?Sized>(
     t: f64,
     yy: sun::N_Vector,
