@@ -10,7 +10,10 @@
 //! The mapping onto IDA (see [`DaeProblem`](crate::DaeProblem)):
 //! `residual` is the `IDAResFn`, `jacobian` the `IDALsJacFn` (used when it
 //! returns `true` at the start, otherwise IDA's difference quotients), the
-//! dense `SUNMatrix`/`SUNLinearSolver` pair solves the linear systems,
+//! dense `SUNMatrix`/`SUNLinearSolver` pair solves the linear systems, or
+//! on large sparse problems (and by [`Options::linear_solver`]) a
+//! `SUNSparseMatrix` with a custom solver around the crate's sparse LU
+//! ([`sparse_linear_solver`]),
 //! `IDASetId` marks `x` differential (1) and `y` algebraic (0), and
 //! `IDACalcIC(IDA_YA_YDP_INIT)` makes `(z, z')` consistent at the start and
 //! after every re-initialization (`IDAReInit`). Every internal step is an
@@ -41,12 +44,13 @@
 //! `cmake` and libclang (Debian: `apt-get install cmake libclang-dev`);
 //! SUNDIALS is linked statically. The default build needs neither.
 //!
-//! This module holds all of the crate's `unsafe` code.
+//! This module (with its child [`sparse_linear_solver`]) holds all of the
+//! crate's `unsafe` code.
 
 use crate::error::{FailureKind, StepError};
 use crate::euler::StepOutcome;
 use crate::events::{next_time_event, Instant};
-use crate::options::{Options, StepControl};
+use crate::options::{LinearSolver, Options, StepControl};
 use crate::problem::{Dims, Direction, EventKind, EventOutcome, HybridProblem};
 use crate::roots::RootFinder;
 use crate::solution::{Recording, Solution, Stats};
@@ -58,6 +62,8 @@ use std::marker::PhantomData;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::ptr::{self, NonNull};
 use sundials_sys as sun;
+
+mod sparse_linear_solver;
 
 /// Integrates `problem` over `[t_start, t_stop]` with [`Ida`]; the result
 /// is stored exactly as by [`simulate`](crate::simulate) (every internal
@@ -105,6 +111,9 @@ struct UserData<'p, P: ?Sized> {
     cause: Option<(FailureKind, usize)>,
     /// A panic caught in a callback, resumed when IDA returns.
     panic: Option<Box<dyn Any + Send>>,
+    /// How the sparse solver's Jacobian callback fills its matrix; `None`
+    /// with the dense solver.
+    sparse: Option<sparse_linear_solver::SparseJacobian>,
 }
 
 /// IDA stepper over a [`HybridProblem`]: the counterpart of
@@ -215,6 +224,7 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             n_roots,
             cause: None,
             panic: None,
+            sparse: None,
         })));
         let v = || vec![0.0; n];
         // Null handles until created: `Drop` frees whatever exists if
@@ -421,9 +431,11 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             .map_or(t_stop, |te| te.min(t_stop))
     }
 
-    /// Creates context, vectors, IDA memory, matrix and linear solver and
-    /// fills the differential/algebraic id. IDA's error messages are
-    /// silenced: every flag reaches the caller as a [`StepError`] instead.
+    /// Creates context, vectors and IDA memory and fills the
+    /// differential/algebraic id (matrix and linear solver follow in
+    /// [`attach_linear_solver`](Self::attach_linear_solver), which needs the
+    /// start values). IDA's error messages are silenced: every flag reaches
+    /// the caller as a [`StepError`] instead.
     fn allocate(&mut self) -> Result<(), StepError> {
         let n = self.dims.len();
         let len = n as sun::sunindextype;
@@ -446,13 +458,8 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
                 *v = sun::N_VNew_Serial(len, ctx);
             }
             self.mem = sun::IDACreate(ctx);
-            self.matrix = sun::SUNDenseMatrix(len, len, ctx);
             let vectors = [self.yy, self.yp, self.id, self.abstol, self.weights, self.local_errors];
-            if vectors.iter().any(|v| v.is_null()) || self.mem.is_null() || self.matrix.is_null() {
-                return Err(self.memory_failure());
-            }
-            self.solver = sun::SUNLinSol_Dense(self.yy, self.matrix, self.ctx);
-            if self.solver.is_null() {
+            if vectors.iter().any(|v| v.is_null()) || self.mem.is_null() {
                 return Err(self.memory_failure());
             }
             let ns = self.dims.n_states;
@@ -503,16 +510,65 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
             if h_max.is_finite() {
                 self.check(sun::IDASetMaxStep(mem, h_max))?;
             }
-            self.check(sun::IDASetLinearSolver(mem, self.solver, self.matrix))?;
-            if self.has_jacobian() {
-                self.check(sun::IDASetJacFn(mem, Some(jacobian::<P>)))?;
-            }
+            self.attach_linear_solver()?;
             if self.dims.n_roots > 0 {
                 let n_roots = int(self.dims.n_roots);
                 self.check(sun::IDARootInit(mem, n_roots, Some(roots::<P>)))?;
             }
         }
         Ok(())
+    }
+
+    /// Chooses the linear solver at the start values by
+    /// [`Options::linear_solver`], creates it with its matrix and attaches
+    /// both to IDA with the Jacobian: the sparse solver with its
+    /// [`sparse_linear_solver::jacobian`], the dense one with [`jacobian`]
+    /// when the problem has an analytic Jacobian (else IDA's difference
+    /// quotients).
+    fn attach_linear_solver(&mut self) -> Result<(), StepError> {
+        let n = self.dims.len();
+        let len = n as sun::sunindextype;
+        let problem = &mut *self.user().problem;
+        let choice = sparse_linear_solver::choose(problem, self.options.linear_solver, self.t, &self.z, &self.zp)
+            .map_err(|kind| self.error(kind, 0.0, None))?;
+        // SAFETY: constructor calls on the live context; each handle is
+        // checked for null and owned by `self` (freed in `Drop`). The panic
+        // slot lives in the boxed user data, freed after the solver.
+        unsafe {
+            match choice {
+                Some(sparse) => {
+                    self.matrix = sparse.jacobian.create_matrix(self.ctx);
+                    let panic = &raw mut (*self.data.as_ptr()).panic;
+                    self.solver = sparse_linear_solver::create_solver(self.ctx, sparse.lu, n, panic);
+                    self.user().sparse = Some(sparse.jacobian);
+                }
+                None => {
+                    self.matrix = sun::SUNDenseMatrix(len, len, self.ctx);
+                    if !self.matrix.is_null() {
+                        self.solver = sun::SUNLinSol_Dense(self.yy, self.matrix, self.ctx);
+                    }
+                }
+            }
+            if self.matrix.is_null() || self.solver.is_null() {
+                return Err(self.memory_failure());
+            }
+            self.check(sun::IDASetLinearSolver(self.mem, self.solver, self.matrix))?;
+            if self.user().sparse.is_some() {
+                self.check(sun::IDASetJacFn(self.mem, Some(sparse_linear_solver::jacobian::<P>)))?;
+            } else if self.has_jacobian() {
+                self.check(sun::IDASetJacFn(self.mem, Some(jacobian::<P>)))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The linear solver in use: [`LinearSolver::Dense`] or
+    /// [`LinearSolver::Sparse`] (what [`LinearSolver::Automatic`] chose).
+    pub fn linear_solver(&self) -> LinearSolver {
+        match self.user().sparse {
+            Some(_) => LinearSolver::Sparse,
+            None => LinearSolver::Dense,
+        }
     }
 
     /// Whether the problem has an analytic Jacobian, asked once at the
@@ -649,9 +705,10 @@ impl<'p, P: HybridProblem + ?Sized> Ida<'p, P> {
         if let Some(cause) = self.user().cause.take() {
             return Some(cause);
         }
-        // SAFETY: valid linear solver. The dense solver's last flag is the
-        // 1-based column of a zero pivot after a failed factorization, and
-        // 0 after any successful setup or solve.
+        // SAFETY: valid linear solver. The last flag of the dense solver and
+        // of the sparse one alike is the 1-based column of a zero pivot after
+        // a failed factorization, and 0 after a successful setup (the dense
+        // one: or solve).
         let pivot = unsafe { sun::SUNLinSolLastFlag(self.solver) };
         (pivot > 0).then(|| (FailureKind::SingularJacobian, pivot as usize - 1))
     }

@@ -52,7 +52,7 @@ mod sparse;
 
 pub use error::{FailureKind, SolveError, StepError};
 pub use euler::{BackwardEuler, StepOutcome};
-pub use options::{Options, StepControl};
+pub use options::{LinearSolver, Options, StepControl};
 pub use problem::{
     DaeProblem, Dims, Direction, EventKind, EventOutcome, FiniteDifferences, HybridProblem,
 };

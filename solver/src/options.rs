@@ -24,6 +24,26 @@ pub enum StepControl {
     },
 }
 
+/// The linear solver of IDA's Newton iterations (the iteration matrix
+/// `∂F/∂z + cj ∂F/∂z'`). Backward Euler chooses its own LU by the rule of
+/// `Automatic` (sparse from 40 unknowns when the problem states a pattern).
+#[derive(Copy, Clone, Debug, Default, PartialEq, Eq)]
+pub enum LinearSolver {
+    /// Sparse when the problem states its Jacobian pattern
+    /// ([`DaeProblem::jacobian_pattern`](crate::DaeProblem::jacobian_pattern))
+    /// and an analytic Jacobian, has at least 40 unknowns and at most 15 % of
+    /// the matrix structurally nonzero; dense otherwise.
+    #[default]
+    Automatic,
+    /// SUNDIALS' dense LU (with IDA's difference quotients when the problem
+    /// has no analytic Jacobian).
+    Dense,
+    /// faer's sparse LU over the problem's pattern, at any size; the problem
+    /// must state the pattern and an analytic Jacobian, otherwise
+    /// [`FailureKind::InvalidInput`].
+    Sparse,
+}
+
 /// Settings of [`simulate`](crate::simulate) and
 /// [`BackwardEuler`](crate::BackwardEuler). Integration runs forward only.
 ///
@@ -58,6 +78,8 @@ pub struct Options {
     /// as for an index-1 system it does. Off by default: the test on `y` also
     /// catches a system that becomes singular and lets `y` drift.
     pub suppress_algebraic_error: bool,
+    /// IDA's linear solver (see [`LinearSolver`]); the other backends ignore it.
+    pub linear_solver: LinearSolver,
 }
 
 impl Default for Options {
@@ -77,6 +99,7 @@ impl Default for Options {
             max_step_failures: 10,
             max_event_iterations: 20,
             suppress_algebraic_error: false,
+            linear_solver: LinearSolver::Automatic,
         }
     }
 }

@@ -49,7 +49,18 @@ impl SparseLu {
     /// dense LU, or the pattern does not fit `n`.
     pub(crate) fn new(n: usize, rows: &[Vec<usize>]) -> Option<Self> {
         let nnz: usize = rows.iter().map(Vec::len).sum();
-        if n < MIN_SIZE || rows.len() != n || nnz as f64 > MAX_DENSITY * (n * n) as f64 {
+        if n < MIN_SIZE || nnz as f64 > MAX_DENSITY * (n * n) as f64 {
+            return None;
+        }
+        Self::for_pattern(n, rows)
+    }
+
+    /// As [`new`](Self::new) at any size and density, for a caller that chose
+    /// the sparse LU itself (IDA's `LinearSolver::Sparse`); `None` when the
+    /// pattern does not fit `n`.
+    pub(crate) fn for_pattern(n: usize, rows: &[Vec<usize>]) -> Option<Self> {
+        let nnz: usize = rows.iter().map(Vec::len).sum();
+        if rows.len() != n {
             return None;
         }
         let mut col_ptr = Vec::with_capacity(n + 1);
@@ -105,6 +116,29 @@ impl SparseLu {
                 self.values[k] = a[(self.row_idx[k], j)];
             }
         }
+        self.factor_values()
+    }
+
+    /// The compressed columns of the pattern (each column's rows sorted,
+    /// duplicates merged): column pointers and row indices. The values of
+    /// [`factor_compressed`](Self::factor_compressed) follow this order.
+    #[cfg_attr(not(feature = "ida"), allow(dead_code))]
+    pub(crate) fn structure(&self) -> (&[usize], &[usize]) {
+        (&self.col_ptr, &self.row_idx)
+    }
+
+    /// For each entry of the pattern as the problem lists it, its place in
+    /// the order of [`structure`](Self::structure).
+    #[cfg_attr(not(feature = "ida"), allow(dead_code))]
+    pub(crate) fn entry_slots(&self) -> &[usize] {
+        &self.entry_slot
+    }
+
+    /// Factors the matrix whose values, in the order of
+    /// [`structure`](Self::structure), are `values` (as many as row indices).
+    #[cfg_attr(not(feature = "ida"), allow(dead_code))]
+    pub(crate) fn factor_compressed(&mut self, values: &[f64]) -> Result<(), (FailureKind, usize)> {
+        self.values.copy_from_slice(values);
         self.factor_values()
     }
 
