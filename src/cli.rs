@@ -4,7 +4,7 @@ use crate::render;
 use clap::{Args, Parser, Subcommand};
 use hyb_lang::flatten::FrontendOptions;
 use hyb_lang::source::SourceMap;
-use crate::simulate::SolverChoice;
+use crate::simulate::{LinearSolverChoice, SolverChoice};
 use hyb_lang::problem::ParameterOverride;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -183,6 +183,9 @@ pub struct RunArgs {
     /// Fixed step size (backward Euler); without it the step is error-controlled.
     #[arg(long)]
     pub step: Option<f64>,
+    /// IDA's linear solver: `auto` takes the sparse LU from 40 unknowns when the Jacobian is sparse.
+    #[arg(long, value_enum, default_value_t = LinearSolverChoice::Auto)]
+    pub linear_solver: LinearSolverChoice,
     /// Override a parameter, e.g. `--set R1.R=2000` (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE", value_parser = crate::simulate::parse_override)]
     pub set: Vec<ParameterOverride>,
@@ -203,7 +206,7 @@ impl RunArgs {
         }
         let stop = self.stop.or(cycle_duration).unwrap_or(1.0);
         let settings =
-            crate::simulate::RunSettings { solver: self.solver, stop, rtol: self.rtol, atol: self.atol, step: self.step, vars, interval: None, parquet: false };
+            crate::simulate::RunSettings { solver: self.solver, stop, rtol: self.rtol, atol: self.atol, step: self.step, linear_solver: self.linear_solver, vars, interval: None, parquet: false };
         settings.validate()?;
         Ok(settings)
     }

@@ -24,6 +24,18 @@ pub enum SolverChoice {
     Bdf,
 }
 
+/// IDA's linear solver (`--linear-solver`; the other integrators choose their own).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinearSolverChoice {
+    /// faer's sparse LU from 40 unknowns when the Jacobian is sparse enough, else dense.
+    Auto,
+    /// SUNDIALS' dense LU.
+    Dense,
+    /// faer's sparse LU at any size.
+    Sparse,
+}
+
 /// Settings of one simulation run (the command line's options).
 #[derive(Clone, Debug, Serialize)]
 pub struct RunSettings {
@@ -33,6 +45,8 @@ pub struct RunSettings {
     pub atol: f64,
     /// Fixed step size; `None` for error control.
     pub step: Option<f64>,
+    /// IDA's linear solver.
+    pub linear_solver: LinearSolverChoice,
     /// Glob over variable names (`car.*`); `None` for all.
     pub vars: Option<String>,
     /// Write the CSV on this time grid (interpolated) instead of at every solver point.
@@ -371,6 +385,11 @@ pub fn integrate_observed(problem: &mut CompiledProblem, settings: &RunSettings,
         suppress_algebraic_error: false,
         // A fixed step cannot be shortened when Newton converges slowly: give it more room.
         max_newton_iterations: if settings.step.is_some() { 12 } else { Options::default().max_newton_iterations },
+        linear_solver: match settings.linear_solver {
+            LinearSolverChoice::Auto => hyb_solver::LinearSolver::Automatic,
+            LinearSolverChoice::Dense => hyb_solver::LinearSolver::Dense,
+            LinearSolverChoice::Sparse => hyb_solver::LinearSolver::Sparse,
+        },
         ..Options::default()
     };
     let mut dae = CompiledDae::new(problem);
