@@ -262,3 +262,63 @@ fn sparse_without_pattern_or_jacobian_is_invalid_input() {
     let (_, z) = sol.last().unwrap();
     assert!((z[0] - (-1.0f64).exp()).abs() < 1e-6, "{}", z[0]);
 }
+
+/// The tank chain whose pattern entries go bad from `after` on: NaN in the
+/// first entry of column `column`, or a panic.
+struct FaultyEntries {
+    chain: TankChain,
+    after: f64,
+    nan_column: Option<usize>,
+}
+
+impl DaeProblem for FaultyEntries {
+    fn dims(&self) -> Dims {
+        self.chain.dims()
+    }
+    fn initial_values(&mut self, t: f64, z: &mut [f64], zp: &mut [f64]) {
+        self.chain.initial_values(t, z, zp)
+    }
+    fn residual(&mut self, t: f64, z: &[f64], zp: &[f64], res: &mut [f64]) {
+        self.chain.residual(t, z, zp, res)
+    }
+    fn jacobian_pattern(&self) -> Option<Vec<Vec<usize>>> {
+        self.chain.jacobian_pattern()
+    }
+    fn jacobian_entries(&mut self, t: f64, z: &[f64], zp: &[f64], cj: f64, init: bool, entries: &mut [f64]) -> bool {
+        let given = self.chain.jacobian_entries(t, z, zp, cj, init, entries);
+        if t >= self.after {
+            // Columns h_j come first, two entries each.
+            match self.nan_column {
+                Some(j) => entries[2 * j] = f64::NAN,
+                None => panic!("entries fail at t = {t}"),
+            }
+        }
+        given
+    }
+}
+impl HybridProblem for FaultyEntries {}
+
+/// A NaN in the sparse matrix fails as a non-finite value named by its
+/// column (h_3, component 3), as with the dense solver. IDA meets it at its
+/// first setup after 0.3 (measured: t = 0.996, stepping on with the matrix
+/// it had until then).
+#[test]
+fn non_finite_sparse_entry_names_its_column() {
+    let mut p = FaultyEntries { chain: TankChain::new(vec![1.0; 25], Jacobian::Entries), after: 0.3, nan_column: Some(3) };
+    let err = failure(&mut p, &options(1.0, 1e-8, LinearSolver::Sparse));
+    eprintln!("NaN entry: {err}");
+    assert_eq!((err.error.kind.clone(), err.error.component), (FailureKind::NonFiniteResidual, Some(3)), "{err}");
+    assert!(err.error.t >= 0.29 && err.error.t < 1.0, "{err}");
+}
+
+/// A panic in the sparse Jacobian callback does not unwind into SUNDIALS:
+/// IDA is stopped and the panic resumes, with its message, once IDA has
+/// returned.
+#[test]
+fn panic_in_sparse_jacobian_resumes_after_ida_returns() {
+    let mut p = FaultyEntries { chain: TankChain::new(vec![1.0; 25], Jacobian::Entries), after: 0.3, nan_column: None };
+    let options = options(1.0, 1e-8, LinearSolver::Sparse);
+    let payload = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| simulate_ida(&mut p, &options))).expect_err("the panic resumes");
+    let message = payload.downcast_ref::<String>().cloned().unwrap_or_default();
+    assert!(message.starts_with("entries fail at t = "), "{message}");
+}
