@@ -7,6 +7,8 @@
 //! rounding in the LU, which can change IDA's step sequence).
 #![cfg(feature = "ida")]
 
+mod support;
+
 use hyb_lang::flatten::FrontendOptions;
 use hyb_lang::source::SourceMap;
 use hybc::model_tests::parse_spec;
@@ -84,4 +86,22 @@ fn sparse_and_dense_ida_agree_on_compiled_models() {
         }
     }
     assert!(bad.is_empty(), "{bad:#?}");
+}
+
+/// `hybc simulate --linear-solver sparse` reaches IDA and is recorded in the summary; a value
+/// outside `auto|dense|sparse` is a usage error (clap's exit code 2).
+#[test]
+fn the_command_line_passes_the_linear_solver() {
+    let out = support::out_dir("linear-solver");
+    let file = "library/Pneumatic/Tests/ChargingThroughLine.hyb";
+    let args = ["simulate", file, "--stop", "30", "--atol", "1", "--solver", "ida", "--no-html", "--out", out.to_str().unwrap()];
+    let (code, stdout, stderr) = support::hybc(&[&args[..], &["--linear-solver", "sparse"]].concat());
+    assert_eq!(code, 0, "{stdout}\n{stderr}");
+    let text = std::fs::read_to_string(out.join("ChargingThroughLine.summary.json")).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(summary["options"]["linear_solver"], "sparse", "{text}");
+    assert_eq!(summary["final_time"], 30.0, "{text}");
+    let (code, _, stderr) = support::hybc(&[&args[..], &["--linear-solver", "banded"]].concat());
+    assert_eq!(code, 2, "{stderr}");
+    let _ = std::fs::remove_dir_all(&out);
 }
