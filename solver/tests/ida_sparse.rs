@@ -300,15 +300,15 @@ impl HybridProblem for FaultyEntries {}
 
 /// A NaN in the sparse matrix fails as a non-finite value named by its
 /// column (h_3, component 3), as with the dense solver. IDA meets it at its
-/// first setup after 0.3 (measured: t = 0.996, stepping on with the matrix
-/// it had until then).
+/// first setup after 0.01, while its steps still grow (with consistent
+/// start slopes IDA made no setup between 0.3 and 1).
 #[test]
 fn non_finite_sparse_entry_names_its_column() {
-    let mut p = FaultyEntries { chain: TankChain::new(vec![1.0; 25], Jacobian::Entries), after: 0.3, nan_column: Some(3) };
+    let mut p = FaultyEntries { chain: TankChain::new(vec![1.0; 25], Jacobian::Entries), after: 0.01, nan_column: Some(3) };
     let err = failure(&mut p, &options(1.0, 1e-8, LinearSolver::Sparse));
     eprintln!("NaN entry: {err}");
     assert_eq!((err.error.kind.clone(), err.error.component), (FailureKind::NonFiniteResidual, Some(3)), "{err}");
-    assert!(err.error.t >= 0.29 && err.error.t < 1.0, "{err}");
+    assert!(err.error.t >= 0.0099 && err.error.t < 1.0, "{err}");
 }
 
 /// A panic in the sparse Jacobian callback does not unwind into SUNDIALS:
@@ -316,7 +316,7 @@ fn non_finite_sparse_entry_names_its_column() {
 /// returned.
 #[test]
 fn panic_in_sparse_jacobian_resumes_after_ida_returns() {
-    let mut p = FaultyEntries { chain: TankChain::new(vec![1.0; 25], Jacobian::Entries), after: 0.3, nan_column: None };
+    let mut p = FaultyEntries { chain: TankChain::new(vec![1.0; 25], Jacobian::Entries), after: 0.01, nan_column: None };
     let options = options(1.0, 1e-8, LinearSolver::Sparse);
     let payload = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| simulate_ida(&mut p, &options))).expect_err("the panic resumes");
     let message = payload.downcast_ref::<String>().cloned().unwrap_or_default();
